@@ -7,6 +7,8 @@ import importlib
 import logging
 import sys
 
+from companion.cli.errors import CliError
+
 SUBCOMMANDS = ("track", "eval", "train")
 
 
@@ -35,10 +37,6 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as exc:  # a clear message, no traceback
         print(f"dmtrack {args.command}: error: {exc}", file=sys.stderr)
         return 2
-
-
-class CliError(Exception):
-    """Raised by subcommands for user errors (bad file, bad field): printed without a traceback."""
 
 
 if __name__ == "__main__":
