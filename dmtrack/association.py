@@ -1,0 +1,89 @@
+"""Uncertainty-aware association: which detection continues which track.
+
+For N predicted tracks and M detections every function returns an (N, M) matrix.
+
+    IoU(i, j)       overlap of the predicted box of track i and detection j
+    TrendSim(i, j)  cos(v_track, v_det) on (cx, cy), with
+                      v_track = x̂_t − x̂_{t−1}   the motion the prediction implies
+                      v_det   = x_det − x̂_{t−1}  the motion the match would imply.
+                    The paper writes v_det = x̂_t − x_det, which is zero for a perfect match and
+                    points the wrong way; we use the reading above. The cosine is taken as
+                    a·b / (|a||b| + ε²) so that it goes smoothly to 0 (neutral) for a vector
+                    shorter than ε pixels, e.g. a stationary track.
+    Penalty(i, j)   exp(−‖p̂_i − p_det,j‖² / σ̄_i²),  σ̄ = (σ_cx + σ_cy) / 2   (Gaussian on the centre)
+
+    score = w_iou · IoU + w_trend · TrendSim + w_penalty · Penalty      (paper: 0.7, 0.2, 0.1)
+
+Pairs with IoU below the stage's threshold are never matched; the rest are assigned by maximising
+the total score (Hungarian, scipy.optimize.linear_sum_assignment).
+
+Ablation modes (`assoc`): "iou" scores by IoU only, "sigma" by the Penalty only, "uam" the full
+score; the IoU gate applies in every mode.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from dmtrack.boxes import iou_matrix
+
+ASSOC_MODES = ("iou", "sigma", "uam")
+_TREND_EPS_PX = 1.0
+
+
+def trend_similarity(prev_centre: np.ndarray, pred_centre: np.ndarray, det_centre: np.ndarray) -> np.ndarray:
+    """prev_centre, pred_centre (N, 2); det_centre (M, 2) -> cosines (N, M) in [−1, 1]."""
+    v_track = pred_centre - prev_centre  # (N, 2)
+    v_det = det_centre[None, :, :] - prev_centre[:, None, :]  # (N, M, 2)
+    dot = np.einsum("nk,nmk->nm", v_track, v_det)
+    norms = np.linalg.norm(v_track, axis=1)[:, None] * np.linalg.norm(v_det, axis=2)
+    return dot / (norms + _TREND_EPS_PX**2)
+
+
+def gaussian_penalty(pred_centre: np.ndarray, sigma_centre: np.ndarray, det_centre: np.ndarray) -> np.ndarray:
+    """pred_centre (N, 2), sigma_centre (N, 2) [σ_cx, σ_cy] px, det_centre (M, 2) -> (N, M) in (0, 1]."""
+    d2 = ((pred_centre[:, None, :] - det_centre[None, :, :]) ** 2).sum(axis=2)  # (N, M)
+    sigma_bar = np.maximum(sigma_centre.mean(axis=1), 1e-6)[:, None]  # (N, 1)
+    return np.exp(-d2 / sigma_bar**2)
+
+
+def association_score(
+    mode: str,
+    pred_xyxy: np.ndarray,
+    prev_centre: np.ndarray,
+    sigma_centre: np.ndarray,
+    det_xyxy: np.ndarray,
+    weights: tuple[float, float, float] = (0.7, 0.2, 0.1),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Score matrix (N, M) for the given mode, and the IoU matrix (N, M) used for gating."""
+    iou = iou_matrix(pred_xyxy, det_xyxy)
+    if mode == "iou":
+        return iou, iou
+    pred_centre = (pred_xyxy[:, :2] + pred_xyxy[:, 2:]) / 2
+    det_centre = (det_xyxy[:, :2] + det_xyxy[:, 2:]) / 2
+    penalty = gaussian_penalty(pred_centre, sigma_centre, det_centre)
+    if mode == "sigma":
+        return penalty, iou
+    if mode == "uam":
+        trend = trend_similarity(prev_centre, pred_centre, det_centre)
+        w_iou, w_trend, w_pen = weights
+        return w_iou * iou + w_trend * trend + w_pen * penalty, iou
+    raise ValueError(f"unknown association mode {mode!r}; valid: {', '.join(ASSOC_MODES)}")
+
+
+def assign(score: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Maximum-score one-to-one assignment over the allowed pairs.
+
+    score, allowed (N, M). Returns (matches (K, 2) [track, det], unmatched tracks, unmatched dets).
+    """
+    n, m = score.shape
+    if n == 0 or m == 0 or not allowed.any():
+        return np.zeros((0, 2), dtype=np.int64), np.arange(n), np.arange(m)
+    # Forbidden pairs get a cost no allowed pair can reach, then are dropped after solving.
+    cost = np.where(allowed, -score, 1e6)
+    rows, cols = linear_sum_assignment(cost)
+    keep = allowed[rows, cols]
+    matches = np.stack([rows[keep], cols[keep]], axis=1).astype(np.int64)
+    unmatched_tracks = np.setdiff1d(np.arange(n), matches[:, 0])
+    unmatched_dets = np.setdiff1d(np.arange(m), matches[:, 1])
+    return matches, unmatched_tracks, unmatched_dets

@@ -1,0 +1,148 @@
+"""Tracker configuration: every threshold and weight, documented, validated on load.
+
+`configs/tracker.yaml` holds the same fields with the paper's / ByteTrack's defaults.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A configuration file or value is wrong; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """DMTrack tracker settings.
+
+    Detection scores split the frame's detections into two stages (ByteTrack):
+      high_score        detections >= this enter the first association (and may start tracks)
+      low_score         detections in [low_score, high_score) only continue tracks (second stage);
+                        lower ones are discarded. Lowering it recovers occluded objects at the
+                        price of more false continuations.
+      new_track_score   an unmatched high detection starts a track only at >= this score
+    IoU gates (pairs below are never matched, whatever their score):
+      match_iou         first stage (paper: 0.3)
+      match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
+                        low scores are often false positives)
+      match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3)
+    Scoring (see dmtrack.association):
+      assoc             "uam" (0.7 IoU + 0.2 TrendSim + 0.1 Penalty), "iou", or "sigma" (Penalty only)
+      w_iou, w_trend, w_penalty  the uam weights
+    Lifecycle:
+      track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30
+      frame_rate        video frame rate (frames per second)
+      class_aware       match detections only to tracks of the same class
+      duplicate_iou     a tracked and a lost track overlapping more than this are duplicates;
+                        the younger is removed (ByteTrack)
+    Motion model (dmtrack.motion):
+      motion            "kalman" | "lstm" | "mamba" | "deform"
+      fusion            "none" | "average" | "gate"
+      weights           path to learned weights (None: the shipped ones)
+      history_length    T, states kept per track for the learned model
+    Kalman noise (ByteTrack's, relative to box height):
+      std_weight_position, std_weight_velocity
+    """
+
+    high_score: float = 0.5
+    low_score: float = 0.1
+    new_track_score: float = 0.6
+    match_iou: float = 0.3
+    match_iou_low: float = 0.5
+    match_iou_new: float = 0.3
+    assoc: str = "uam"
+    w_iou: float = 0.7
+    w_trend: float = 0.2
+    w_penalty: float = 0.1
+    track_buffer: int = 30
+    frame_rate: float = 30.0
+    class_aware: bool = True
+    duplicate_iou: float = 0.85
+    motion: str = "kalman"
+    fusion: str = "none"
+    weights: str | None = None
+    history_length: int = 8
+    std_weight_position: float = 1.0 / 20
+    std_weight_velocity: float = 1.0 / 160
+
+    def __post_init__(self) -> None:
+        _validate(self, source="TrackerConfig")
+
+    @property
+    def max_time_lost(self) -> int:
+        """Frames a lost track survives: track_buffer scaled from 30 fps to the actual rate."""
+        return max(1, int(round(self.frame_rate / 30.0 * self.track_buffer)))
+
+    def replace(self, **changes: Any) -> "TrackerConfig":
+        return dataclasses.replace(self, **changes)
+
+
+_CHOICES = {
+    "assoc": ("iou", "sigma", "uam"),
+    "motion": ("kalman", "lstm", "mamba", "deform"),
+    "fusion": ("none", "average", "gate"),
+}
+_UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
+                  "match_iou_new", "duplicate_iou")
+
+
+def _validate(cfg: TrackerConfig, source: str) -> None:
+    for f in fields(cfg):
+        value = getattr(cfg, f.name)
+        if f.name == "weights":
+            if value is not None and not isinstance(value, (str, Path)):
+                raise ConfigError(f"{source}: field 'weights' must be a path or null, got {value!r}")
+            continue
+        expected = {"float": (int, float), "int": (int,), "str": (str,), "bool": (bool,)}[f.type]
+        if isinstance(value, bool) and f.type != "bool" or not isinstance(value, expected):
+            raise ConfigError(f"{source}: field '{f.name}' must be {f.type}, got {value!r}")
+    for name in _UNIT_INTERVAL:
+        if not 0.0 <= getattr(cfg, name) <= 1.0:
+            raise ConfigError(f"{source}: field '{name}' must be in [0, 1], got {getattr(cfg, name)}")
+    for name, valid in _CHOICES.items():
+        if getattr(cfg, name) not in valid:
+            raise ConfigError(f"{source}: field '{name}' must be one of {', '.join(valid)}; got {getattr(cfg, name)!r}")
+    if cfg.low_score > cfg.high_score:
+        raise ConfigError(f"{source}: low_score ({cfg.low_score}) must not exceed high_score ({cfg.high_score})")
+    if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2:
+        raise ConfigError(f"{source}: frame_rate > 0, track_buffer >= 1 and history_length >= 2 are required")
+
+
+def load_tracker_config(path: str | Path | None = None, **overrides: Any) -> TrackerConfig:
+    """Read a tracker YAML (a mapping of TrackerConfig fields, or one under a `tracker:` key).
+
+    Unknown keys, wrong types and out-of-range values raise ConfigError naming the file and field.
+    `overrides` (e.g. from the command line; None values are ignored) win over the file.
+    """
+    values: dict[str, Any] = {}
+    source = "TrackerConfig"
+    if path is not None:
+        source = str(path)
+        try:
+            data = yaml.safe_load(Path(path).read_text()) or {}
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        if isinstance(data, dict) and "tracker" in data:
+            data = data["tracker"]
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a mapping of tracker settings")
+        known = {f.name for f in fields(TrackerConfig)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"{path}: unknown field(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}")
+        values.update(data)
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    cfg = TrackerConfig.__new__(TrackerConfig)
+    for f in fields(TrackerConfig):
+        object.__setattr__(cfg, f.name, values.get(f.name, f.default))
+    if isinstance(cfg.frame_rate, int) and not isinstance(cfg.frame_rate, bool):
+        object.__setattr__(cfg, "frame_rate", float(cfg.frame_rate))
+    _validate(cfg, source)
+    return cfg

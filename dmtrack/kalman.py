@@ -1,0 +1,124 @@
+"""Batched constant-velocity Kalman filter on the 8-D box state (ByteTrack's noise model).
+
+State x = [cx, cy, a, h, vx, vy, va, vh]: box centre (px), aspect ratio w/h, height (px) and their
+velocities per frame. Measurement z = [cx, cy, a, h].
+
+    F = [[I4, I4],       x' = F x          (each of cx, cy, a, h moves by its velocity per frame)
+         [0,  I4]]
+    H = [I4, 0]          z  = H x
+
+Process and measurement noise scale with the box height h (ByteTrack), so the filter's trust in
+pixels is relative to the object's size:
+
+    Q = diag(σp h, σp h, 1e-2, σp h, σv h, σv h, 1e-5, σv h)²     σp = 1/20, σv = 1/160
+    R = diag(σp h, σp h, 1e-1, σp h)²
+
+Every method is stateless and works on all N tracks at once: mean (N, 8), cov (N, 8, 8).
+
+    predict:  x⁻ = F x,  P⁻ = F P Fᵀ + Q                                  (prior)
+    update:   S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹,  x⁺ = x⁻ + K (z − H x⁻),  P⁺ = (I − K H) P⁻   (posterior)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DIM_X = 8
+DIM_Z = 4
+
+
+@dataclass(frozen=True)
+class KalmanNoise:
+    """ByteTrack's height-relative noise weights (σp for position, σv for velocity)."""
+
+    std_weight_position: float = 1.0 / 20
+    std_weight_velocity: float = 1.0 / 160
+
+
+class KalmanFilter:
+    """Batched Kalman filter; see the module docstring for the maths.
+
+    F : (8, 8) motion matrix, H : (4, 8) measurement matrix.
+    """
+
+    def __init__(self, noise: KalmanNoise = KalmanNoise()) -> None:
+        self.noise = noise
+        self.F = np.eye(DIM_X)
+        self.F[:DIM_Z, DIM_Z:] = np.eye(DIM_Z)  # cx += vx, cy += vy, a += va, h += vh
+        self.H = np.eye(DIM_Z, DIM_X)
+
+    # --- noise matrices, (N, 8, 8) and (N, 4, 4) ------------------------------------------------
+    def process_noise(self, mean: np.ndarray) -> np.ndarray:
+        h = mean[:, 3]
+        p, v = self.noise.std_weight_position, self.noise.std_weight_velocity
+        std = np.stack(
+            [p * h, p * h, np.full_like(h, 1e-2), p * h, v * h, v * h, np.full_like(h, 1e-5), v * h], axis=1
+        )
+        return _diag(std**2)
+
+    def measurement_noise(self, mean: np.ndarray) -> np.ndarray:
+        h = mean[:, 3]
+        p = self.noise.std_weight_position
+        std = np.stack([p * h, p * h, np.full_like(h, 1e-1), p * h], axis=1)
+        return _diag(std**2)
+
+    # --- filter steps ---------------------------------------------------------------------------
+    def initiate(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """New tracks from measurements z (N, 4): zero velocity, wide velocity uncertainty."""
+        z = _check(z, DIM_Z, "measurement")
+        mean = np.concatenate([z, np.zeros_like(z)], axis=1)
+        h = z[:, 3]
+        p, v = self.noise.std_weight_position, self.noise.std_weight_velocity
+        std = np.stack(
+            [2 * p * h, 2 * p * h, np.full_like(h, 1e-2), 2 * p * h,
+             10 * v * h, 10 * v * h, np.full_like(h, 1e-5), 10 * v * h], axis=1
+        )
+        return mean, _diag(std**2)
+
+    def predict(self, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Prior (N, 8), (N, 8, 8). Q is evaluated at the posterior height, as ByteTrack does."""
+        mean = _check(mean, DIM_X, "mean")
+        Q = self.process_noise(mean)
+        mean = mean @ self.F.T  # x⁻ = F x
+        cov = self.F @ cov @ self.F.T + Q  # P⁻ = F P Fᵀ + Q
+        return mean, cov
+
+    def project(self, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Measurement-space mean (N, 4) and innovation covariance S = H P Hᵀ + R (N, 4, 4)."""
+        R = self.measurement_noise(mean)
+        return mean[:, :DIM_Z], cov[:, :DIM_Z, :DIM_Z] + R
+
+    def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior given measurements z (N, 4), one per track (row i updates track i)."""
+        z = _check(z, DIM_Z, "measurement")
+        if len(z) != len(mean):
+            raise ValueError(f"update: {len(mean)} tracks but {len(z)} measurements")
+        z_pred, S = self.project(mean, cov)
+        PHt = cov[:, :, :DIM_Z]  # P⁻ Hᵀ  (N, 8, 4)
+        # K = P⁻ Hᵀ S⁻¹  ->  solve S Kᵀ = (P⁻ Hᵀ)ᵀ  (S symmetric positive definite)
+        K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)  # (N, 8, 4)
+        y = z - z_pred  # innovation (N, 4)
+        mean = mean + np.einsum("nij,nj->ni", K, y)  # x⁺ = x⁻ + K y
+        cov = cov - K @ cov[:, :DIM_Z, :]  # P⁺ = P⁻ − K H P⁻
+        return mean, cov
+
+
+def sigma_of(cov: np.ndarray) -> np.ndarray:
+    """Per-dimension standard deviation sqrt(diag(P)): (N, 8, 8) -> (N, 8)."""
+    return np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
+
+
+def _diag(v: np.ndarray) -> np.ndarray:
+    n, d = v.shape
+    out = np.zeros((n, d, d))
+    idx = np.arange(d)
+    out[:, idx, idx] = v
+    return out
+
+
+def _check(a: np.ndarray, dim: int, what: str) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != dim:
+        raise ValueError(f"{what} must have shape (N, {dim}), got {a.shape}")
+    return a

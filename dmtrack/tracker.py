@@ -1,0 +1,310 @@
+"""The DMTrack tracker: detections in, tracks out, one `update()` per frame.
+
+All live tracks are held in arrays (one row per track) and every per-frame step works on all of
+them at once: camera-motion warp, Kalman prediction, motion-model prediction, association and the
+Kalman update.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from dmtrack.association import assign, association_score
+from dmtrack.boxes import homography_jacobian, iou_matrix, state_to_xyxy, warp_points, xyxy_to_state
+from dmtrack.config import TrackerConfig
+from dmtrack.kalman import KalmanFilter, KalmanNoise, sigma_of
+from dmtrack.motion import history
+from dmtrack.motion.base import KalmanMotion, MotionModel
+from dmtrack.types import Detections, Track, TrackState
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class _Tracks:
+    """Row i of every array describes track i.
+
+    mean (N, 8), cov (N, 8, 8)   Kalman posterior (after update) or prior (when unmatched)
+    hist (N, T, 8), hist_len (N,) motion history, see dmtrack.motion.history
+    sigma (N, 2)                 σ_cx, σ_cy of this frame's prediction (px)
+    ids, state, confirmed, score, cls, start_frame, last_frame   lifecycle bookkeeping
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    hist: np.ndarray
+    hist_len: np.ndarray
+    sigma: np.ndarray
+    ids: np.ndarray
+    state: np.ndarray
+    confirmed: np.ndarray
+    score: np.ndarray
+    cls: np.ndarray
+    start_frame: np.ndarray
+    last_frame: np.ndarray
+
+    @classmethod
+    def empty(cls, T: int) -> "_Tracks":
+        return cls(
+            np.zeros((0, 8)), np.zeros((0, 8, 8)), np.zeros((0, T, 8)), np.zeros(0, np.int64), np.zeros((0, 2)),
+            np.zeros(0, np.int64), np.zeros(0, np.int8), np.zeros(0, bool), np.zeros(0), np.zeros(0, np.int64),
+            np.zeros(0, np.int64), np.zeros(0, np.int64),
+        )
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def select(self, keep: np.ndarray) -> "_Tracks":
+        return _Tracks(**{k: v[keep] for k, v in self.__dict__.items()})
+
+    def append(self, other: "_Tracks") -> "_Tracks":
+        return _Tracks(**{k: np.concatenate([v, other.__dict__[k]]) for k, v in self.__dict__.items()})
+
+
+class Tracker:
+    """DMTrack: Kalman filter + motion model + uncertainty-aware association, ByteTrack lifecycle.
+
+    >>> tracker = Tracker(TrackerConfig(frame_rate=25))
+    >>> tracks = tracker.update(Detections.from_array(dets))   # dets (M, 6) x1 y1 x2 y2 score cls
+
+    `camera_motion` (3x3) maps the previous frame's pixels to this frame's: every track's state,
+    covariance and history are warped by it before prediction, so the motion models only see the
+    objects' own motion. `frame_time` (seconds) lets the tracker notice dropped frames: the
+    prediction then spans the whole gap.
+    """
+
+    def __init__(self, config: TrackerConfig | None = None, motion_model: MotionModel | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self.kf = KalmanFilter(KalmanNoise(self.config.std_weight_position, self.config.std_weight_velocity))
+        self.motion = motion_model or _default_motion(self.config)
+        self.T = self.motion.history_length
+        self.reset()
+
+    def reset(self) -> None:
+        self._tracks = _Tracks.empty(self.T)
+        self._next_id = 1  # owned by this tracker: ids are never reused by it
+        self.frame_index = 0
+        self._last_time: float | None = None
+        self.dropped_detections = 0  # non-finite or empty boxes rejected so far
+
+    # ------------------------------------------------------------------------------------------
+    def update(
+        self,
+        detections: Detections | np.ndarray,
+        frame_time: float | None = None,
+        camera_motion: np.ndarray | None = None,
+    ) -> list[Track]:
+        """Advance one frame; returns the confirmed tracks matched in this frame."""
+        cfg = self.config
+        dets = self._clean(detections)
+        steps = self._frame_steps(frame_time)
+        self.frame_index += steps
+
+        # 1. Move every track into this frame's image, then predict where it is now.
+        if camera_motion is not None and len(self._tracks):
+            self._warp(np.asarray(camera_motion, dtype=np.float64))
+        prev_centre = self._tracks.mean[:, :2].copy()
+        self._predict(steps)
+
+        t = self._tracks
+        n = len(t)
+        matched_det = np.full(n, -1, dtype=np.int64)  # detection index per track, -1 = unmatched
+        high = np.flatnonzero(dets.scores >= cfg.high_score)
+        low = np.flatnonzero((dets.scores >= cfg.low_score) & (dets.scores < cfg.high_score))
+        confirmed = np.flatnonzero(t.confirmed)
+        unconfirmed = np.flatnonzero(~t.confirmed)
+
+        # 2. First stage: high-score detections against confirmed tracks (tracked and lost).
+        rest_tracks, rest_high = self._match(confirmed, high, dets, prev_centre, cfg.match_iou, matched_det)
+        # 3. Second stage: low-score detections against the confirmed tracks still tracked.
+        still_tracked = rest_tracks[t.state[rest_tracks] == TrackState.TRACKED]
+        self._match(still_tracked, low, dets, prev_centre, cfg.match_iou_low, matched_det)
+        # 4. Unconfirmed (newborn) tracks against the remaining high-score detections.
+        _, rest_high = self._match(unconfirmed, rest_high, dets, prev_centre, cfg.match_iou_new, matched_det)
+
+        # 5. Kalman update of the matched tracks; the rest keep their prediction.
+        self._update_matched(matched_det, dets)
+        # 6. Births from the remaining high-score detections.
+        self._birth(dets, rest_high[dets.scores[rest_high] >= cfg.new_track_score])
+        # 7. Lost and removed tracks, duplicates.
+        self._retire()
+        return self._report(only_matched=True)
+
+    def lost_tracks(self) -> list[Track]:
+        """Confirmed tracks that are coasting: predicted but unmatched in the last frame(s)."""
+        return self._report(only_matched=False, state=TrackState.LOST)
+
+    # --- steps ----------------------------------------------------------------------------------
+    def _clean(self, detections: Detections | np.ndarray) -> Detections:
+        dets = detections if isinstance(detections, Detections) else Detections.from_array(detections)
+        b = dets.xyxy
+        ok = np.isfinite(b).all(axis=1) & np.isfinite(dets.scores) & (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
+        if not ok.all():
+            bad = int((~ok).sum())
+            self.dropped_detections += bad
+            log.warning("frame %d: dropped %d detection(s) with non-finite or empty boxes", self.frame_index + 1, bad)
+            dets = dets.subset(ok)
+        return dets
+
+    def _frame_steps(self, frame_time: float | None) -> int:
+        """Frames elapsed since the last update: 1, or more when frame_time shows dropped frames."""
+        steps = 1
+        if frame_time is not None:
+            if self._last_time is not None:
+                gap = (frame_time - self._last_time) * self.config.frame_rate
+                steps = int(min(max(round(gap), 1), self.config.max_time_lost + 1))
+            self._last_time = frame_time
+        return steps
+
+    def _warp(self, H: np.ndarray) -> None:
+        """Map states, covariances and histories through the homography H (previous -> current).
+
+        Centres move by H; velocities and centre covariance by its Jacobian J at the centre;
+        heights scale by s = sqrt|det J| (aspect ratios are kept).
+        """
+        t = self._tracks
+        n, T = len(t), self.T
+        centres = t.mean[:, :2]
+        J = homography_jacobian(H, centres)  # (N, 2, 2)
+        s = np.sqrt(np.abs(np.linalg.det(J)))  # (N,)
+        M = np.zeros((n, 8, 8))  # state Jacobian of the warp
+        M[:, 0:2, 0:2] = J
+        M[:, 4:6, 4:6] = J
+        M[:, 2, 2] = M[:, 6, 6] = 1.0
+        M[:, 3, 3] = M[:, 7, 7] = s
+        mean = np.einsum("nij,nj->ni", M, t.mean)
+        mean[:, :2] = warp_points(H, centres)
+        t.mean = mean
+        t.cov = M @ t.cov @ M.transpose(0, 2, 1)
+
+        hist = t.hist.reshape(n * T, 8)  # every stored history entry, warped the same way
+        Jh = homography_jacobian(H, hist[:, :2])  # (N*T, 2, 2)
+        sh = np.sqrt(np.abs(np.linalg.det(Jh)))
+        out = hist.copy()
+        out[:, :2] = warp_points(H, hist[:, :2])
+        out[:, 4:6] = np.einsum("pij,pj->pi", Jh, hist[:, 4:6])
+        out[:, 3] *= sh
+        out[:, 7] *= sh
+        t.hist = out.reshape(n, T, 8)
+
+    def _predict(self, steps: int) -> None:
+        """Kalman prior for every track, refined by the motion model in one batched call."""
+        t = self._tracks
+        if not len(t):
+            return
+        mean = t.mean.copy()
+        mean[t.state != TrackState.TRACKED, 7] = 0.0  # a lost track's height stops changing (ByteTrack)
+        cov = t.cov
+        for _ in range(steps):
+            mean, cov = self.kf.predict(mean, cov)
+        sigma_kal = sigma_of(cov)
+        state, sigma = self.motion.predict(t.hist, t.hist_len, mean, sigma_kal)
+        t.mean, t.cov, t.sigma = state, cov, sigma[:, :2]
+
+    def _match(self, track_idx, det_idx, dets, prev_centre, min_iou, matched_det):
+        """Associate the given tracks with the given detections; records matches in matched_det.
+
+        Returns the track and detection indices left unmatched.
+        """
+        if len(track_idx) == 0 or len(det_idx) == 0:
+            return track_idx, det_idx
+        t, cfg = self._tracks, self.config
+        pred_xyxy = state_to_xyxy(t.mean[track_idx])
+        score, iou = association_score(
+            cfg.assoc, pred_xyxy, prev_centre[track_idx], t.sigma[track_idx], dets.xyxy[det_idx],
+            (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
+        )
+        allowed = iou >= min_iou
+        if cfg.class_aware:
+            allowed &= t.cls[track_idx][:, None] == dets.classes[det_idx][None, :]
+        pairs, rest_t, rest_d = assign(score, allowed)
+        matched_det[track_idx[pairs[:, 0]]] = det_idx[pairs[:, 1]]
+        return track_idx[rest_t], det_idx[rest_d]
+
+    def _update_matched(self, matched_det: np.ndarray, dets: Detections) -> None:
+        t = self._tracks
+        hit = np.flatnonzero(matched_det >= 0)
+        z_all = t.mean[:, :4].copy()  # history entry: the matched box, else the prediction
+        if len(hit):
+            z = xyxy_to_state(dets.xyxy[matched_det[hit]])
+            t.mean[hit], t.cov[hit] = self.kf.update(t.mean[hit], t.cov[hit], z)
+            z_all[hit] = z
+            t.score[hit] = dets.scores[matched_det[hit]]
+            t.last_frame[hit] = self.frame_index
+            t.confirmed[hit] = True  # a newborn matched again is confirmed; lost ones re-activate
+            t.state[hit] = TrackState.TRACKED
+        if len(t):
+            entries = history.new_entry(z_all, t.hist[:, -1])
+            t.hist, t.hist_len = history.push(t.hist, t.hist_len, entries)
+
+    def _birth(self, dets: Detections, det_idx: np.ndarray) -> None:
+        if len(det_idx) == 0:
+            return
+        k = len(det_idx)
+        z = xyxy_to_state(dets.xyxy[det_idx])
+        mean, cov = self.kf.initiate(z)
+        first = history.new_entry(z, None)
+        ids = np.arange(self._next_id, self._next_id + k)
+        self._next_id += k
+        born = _Tracks(
+            mean=mean, cov=cov, hist=history.init_histories(first, self.T), hist_len=np.ones(k, np.int64),
+            sigma=sigma_of(cov)[:, :2], ids=ids, state=np.full(k, TrackState.TRACKED, np.int8),
+            # ByteTrack confirms tracks born in the very first frame immediately.
+            confirmed=np.full(k, self.frame_index == 1), score=dets.scores[det_idx].copy(),
+            cls=dets.classes[det_idx].copy(), start_frame=np.full(k, self.frame_index, np.int64),
+            last_frame=np.full(k, self.frame_index, np.int64),
+        )
+        born.state[~born.confirmed] = TrackState.NEW
+        self._tracks = self._tracks.append(born)
+
+    def _retire(self) -> None:
+        """Unmatched tracked -> lost; unmatched newborn and long-lost -> removed; drop duplicates."""
+        t = self._tracks
+        missed = t.last_frame < self.frame_index
+        t.state[missed & t.confirmed] = TrackState.LOST
+        keep = ~(missed & ~t.confirmed)  # a newborn track that was not matched again dies
+        keep &= self.frame_index - t.last_frame <= self.config.max_time_lost
+        keep &= ~self._duplicates()
+        self._tracks = t.select(keep)
+
+    def _duplicates(self) -> np.ndarray:
+        """Tracked vs lost pairs overlapping > duplicate_iou: mark the younger of each pair."""
+        t = self._tracks
+        dup = np.zeros(len(t), bool)
+        tracked = np.flatnonzero((t.state == TrackState.TRACKED) & t.confirmed)
+        lost = np.flatnonzero(t.state == TrackState.LOST)
+        if len(tracked) == 0 or len(lost) == 0:
+            return dup
+        boxes = state_to_xyxy(t.mean)
+        pi, pj = np.nonzero(iou_matrix(boxes[tracked], boxes[lost]) > self.config.duplicate_iou)
+        a, b = tracked[pi], lost[pj]
+        age_a = self.frame_index - t.start_frame[a]
+        age_b = self.frame_index - t.start_frame[b]
+        dup[np.where(age_a > age_b, b, a)] = True
+        return dup
+
+    def _report(self, only_matched: bool, state: TrackState = TrackState.TRACKED) -> list[Track]:
+        t = self._tracks
+        if only_matched:
+            rows = np.flatnonzero(t.confirmed & (t.last_frame == self.frame_index))
+        else:
+            rows = np.flatnonzero(t.state == state)
+        boxes = state_to_xyxy(t.mean[rows])
+        return [
+            Track(
+                track_id=int(t.ids[i]), xyxy=boxes[k], score=float(t.score[i]), cls=int(t.cls[i]),
+                state=TrackState(int(t.state[i])), velocity=t.mean[i, 4:6].copy(), sigma=t.sigma[i].copy(),
+                age=int(self.frame_index - t.start_frame[i]), time_since_update=int(self.frame_index - t.last_frame[i]),
+            )
+            for k, i in enumerate(rows)
+        ]
+
+
+def _default_motion(config: TrackerConfig) -> MotionModel:
+    if config.motion == "kalman":
+        return KalmanMotion(config.history_length)
+    from dmtrack.motion.registry import make_motion_model  # torch only when a learned model is asked for
+
+    return make_motion_model(config.motion, config.fusion, config.weights, config.history_length)
