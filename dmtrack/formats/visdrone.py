@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
 from dmtrack.formats.mot import _BOX, _table, as_table, format_rows, write_text_atomic
 from dmtrack.formats.table import FrameTable, Layout, parse_rows
 
