@@ -84,6 +84,8 @@ def assign(score: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarr
     rows, cols = linear_sum_assignment(cost)
     keep = allowed[rows, cols]
     matches = np.stack([rows[keep], cols[keep]], axis=1).astype(np.int64)
-    unmatched_tracks = np.setdiff1d(np.arange(n), matches[:, 0])
-    unmatched_dets = np.setdiff1d(np.arange(m), matches[:, 1])
-    return matches, unmatched_tracks, unmatched_dets
+    track_free = np.ones(n, bool)
+    track_free[matches[:, 0]] = False
+    det_free = np.ones(m, bool)
+    det_free[matches[:, 1]] = False
+    return matches, np.flatnonzero(track_free), np.flatnonzero(det_free)

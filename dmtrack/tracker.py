@@ -116,19 +116,21 @@ class Tracker:
         confirmed = np.flatnonzero(t.confirmed)
         unconfirmed = np.flatnonzero(~t.confirmed)
 
-        # 2. First stage: high-score detections against confirmed tracks (tracked and lost).
-        rest_tracks, rest_high = self._match(confirmed, high, dets, prev_centre, cfg.match_iou, matched_det)
-        # 3. Second stage: low-score detections against the confirmed tracks still tracked.
+        # 2. Score every track against every detection once; each stage below takes its block.
+        self._scores(dets, prev_centre)
+        # 3. First stage: high-score detections against confirmed tracks (tracked and lost).
+        rest_tracks, rest_high = self._match(confirmed, high, cfg.match_iou, matched_det)
+        # 4. Second stage: low-score detections against the confirmed tracks still tracked.
         still_tracked = rest_tracks[t.state[rest_tracks] == TrackState.TRACKED]
-        self._match(still_tracked, low, dets, prev_centre, cfg.match_iou_low, matched_det)
-        # 4. Unconfirmed (newborn) tracks against the remaining high-score detections.
-        _, rest_high = self._match(unconfirmed, rest_high, dets, prev_centre, cfg.match_iou_new, matched_det)
+        self._match(still_tracked, low, cfg.match_iou_low, matched_det)
+        # 5. Unconfirmed (newborn) tracks against the remaining high-score detections.
+        _, rest_high = self._match(unconfirmed, rest_high, cfg.match_iou_new, matched_det)
 
-        # 5. Kalman update of the matched tracks; the rest keep their prediction.
+        # 6. Kalman update of the matched tracks; the rest keep their prediction.
         self._update_matched(matched_det, dets)
-        # 6. Births from the remaining high-score detections.
+        # 7. Births from the remaining high-score detections.
         self._birth(dets, rest_high[dets.scores[rest_high] >= cfg.new_track_score])
-        # 7. Lost and removed tracks, duplicates.
+        # 8. Lost and removed tracks, duplicates.
         self._retire()
         return self._report(only_matched=True)
 
@@ -203,23 +205,27 @@ class Tracker:
         state, sigma = self.motion.predict(t.hist, t.hist_len, mean, sigma_kal)
         t.mean, t.cov, t.sigma = state, cov, sigma[:, :2]
 
-    def _match(self, track_idx, det_idx, dets, prev_centre, min_iou, matched_det):
+    def _scores(self, dets: Detections, prev_centre: np.ndarray) -> None:
+        """Association score, IoU and class-compatibility of all (track, detection) pairs (N, M)."""
+        t, cfg = self._tracks, self.config
+        self._score, self._iou = association_score(
+            cfg.assoc, state_to_xyxy(t.mean), prev_centre, t.sigma, dets.xyxy,
+            (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
+        )
+        self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None
+
+    def _match(self, track_idx, det_idx, min_iou, matched_det):
         """Associate the given tracks with the given detections; records matches in matched_det.
 
         Returns the track and detection indices left unmatched.
         """
         if len(track_idx) == 0 or len(det_idx) == 0:
             return track_idx, det_idx
-        t, cfg = self._tracks, self.config
-        pred_xyxy = state_to_xyxy(t.mean[track_idx])
-        score, iou = association_score(
-            cfg.assoc, pred_xyxy, prev_centre[track_idx], t.sigma[track_idx], dets.xyxy[det_idx],
-            (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
-        )
-        allowed = iou >= min_iou
-        if cfg.class_aware:
-            allowed &= t.cls[track_idx][:, None] == dets.classes[det_idx][None, :]
-        pairs, rest_t, rest_d = assign(score, allowed)
+        block = np.ix_(track_idx, det_idx)
+        allowed = self._iou[block] >= min_iou
+        if self._same_class is not None:
+            allowed &= self._same_class[block]
+        pairs, rest_t, rest_d = assign(self._score[block], allowed)
         matched_det[track_idx[pairs[:, 0]]] = det_idx[pairs[:, 1]]
         return track_idx[rest_t], det_idx[rest_d]
 
@@ -267,7 +273,8 @@ class Tracker:
         keep = ~(missed & ~t.confirmed)  # a newborn track that was not matched again dies
         keep &= self.frame_index - t.last_frame <= self.config.max_time_lost
         keep &= ~self._duplicates()
-        self._tracks = t.select(keep)
+        if not keep.all():
+            self._tracks = t.select(keep)
 
     def _duplicates(self) -> np.ndarray:
         """Tracked vs lost pairs overlapping > duplicate_iou: mark the younger of each pair."""
@@ -292,14 +299,18 @@ class Tracker:
         else:
             rows = np.flatnonzero(t.state == state)
         boxes = state_to_xyxy(t.mean[rows])
+        vel, sigma = t.mean[rows, 4:6], t.sigma[rows]
+        ids, scores, classes = t.ids[rows].tolist(), t.score[rows].tolist(), t.cls[rows].tolist()
+        states = t.state[rows].tolist()
+        ages = (self.frame_index - t.start_frame[rows]).tolist()
+        since = (self.frame_index - t.last_frame[rows]).tolist()
         return [
-            Track(
-                track_id=int(t.ids[i]), xyxy=boxes[k], score=float(t.score[i]), cls=int(t.cls[i]),
-                state=TrackState(int(t.state[i])), velocity=t.mean[i, 4:6].copy(), sigma=t.sigma[i].copy(),
-                age=int(self.frame_index - t.start_frame[i]), time_since_update=int(self.frame_index - t.last_frame[i]),
-            )
-            for k, i in enumerate(rows)
+            Track(ids[k], boxes[k], scores[k], classes[k], _STATES[states[k]], vel[k], sigma[k], ages[k], since[k])
+            for k in range(len(rows))
         ]
+
+
+_STATES = {s.value: s for s in TrackState}
 
 
 def _default_motion(config: TrackerConfig) -> MotionModel:
