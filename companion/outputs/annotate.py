@@ -1,0 +1,90 @@
+"""The annotated video: boxes, ids, trails, and the selected target, encoded with PyAV (H.264)."""
+from __future__ import annotations
+
+from collections import deque
+from fractions import Fraction
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dmtrack.types import Track
+
+_SELECTED = (0, 0, 255)  # BGR red
+_LOST = (160, 160, 160)
+
+
+def _colour(track_id: int) -> tuple[int, int, int]:
+    rng = np.random.default_rng(track_id * 7919)
+    return tuple(int(c) for c in rng.integers(64, 256, 3))
+
+
+class AnnotatedVideoWriter:
+    """Draws tracks on frames and encodes them; frames of another size are resized to the first."""
+
+    def __init__(self, path: str | Path, fps: float, trail: int = 20, codec: str = "libx264") -> None:
+        import av
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._container = av.open(str(self.path), mode="w")
+        self._fps = Fraction(fps).limit_denominator(1000) if fps > 0 else Fraction(30)
+        self._codec = codec
+        self._stream = None
+        self._size: tuple[int, int] | None = None
+        self._trails: dict[int, deque] = {}
+        self._trail_len = trail
+        self.frames = 0
+
+    def write(self, image: np.ndarray, tracks: list[Track], lost: list[Track], selected_id: int | None,
+              status_text: str = "") -> None:
+        import av
+
+        if self._stream is None:
+            h, w = image.shape[:2]
+            self._size = (w - w % 2, h - h % 2)  # H.264 wants even sizes
+            self._stream = self._container.add_stream(self._codec, rate=self._fps)
+            self._stream.width, self._stream.height = self._size
+            self._stream.pix_fmt = "yuv420p"
+            self._stream.options = {"crf": "28", "preset": "veryfast"}
+        canvas = image.copy()
+        if canvas.shape[1] != self._size[0] or canvas.shape[0] != self._size[1]:
+            canvas = cv2.resize(canvas, self._size)
+        seen = set()
+        for t in tracks:
+            seen.add(t.track_id)
+            trail = self._trails.setdefault(t.track_id, deque(maxlen=self._trail_len))
+            trail.append(((t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2))
+            self._draw(canvas, t, _SELECTED if t.track_id == selected_id else _colour(t.track_id), 3 if t.track_id == selected_id else 1)
+        for t in lost:
+            if t.track_id == selected_id:
+                self._draw(canvas, t, _SELECTED, 1, dashed=True)
+        for tid in list(self._trails):
+            if tid not in seen and tid not in {t.track_id for t in lost}:
+                del self._trails[tid]
+        if status_text:
+            cv2.putText(canvas, status_text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
+        frame = av.VideoFrame.from_ndarray(canvas, format="bgr24")
+        for packet in self._stream.encode(frame):
+            self._container.mux(packet)
+        self.frames += 1
+
+    def _draw(self, canvas, t: Track, colour, thickness, dashed=False) -> None:
+        x1, y1, x2, y2 = (int(round(v)) for v in t.xyxy)
+        if dashed:
+            for x in range(x1, x2, 8):
+                cv2.line(canvas, (x, y1), (min(x + 4, x2), y1), colour, 1)
+                cv2.line(canvas, (x, y2), (min(x + 4, x2), y2), colour, 1)
+        else:
+            cv2.rectangle(canvas, (x1, y1), (x2, y2), colour, thickness)
+        cv2.putText(canvas, str(t.track_id), (x1, max(y1 - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
+        trail = self._trails.get(t.track_id)
+        if trail and len(trail) > 1:
+            pts = np.array(trail, dtype=np.int32).reshape(-1, 1, 2)
+            cv2.polylines(canvas, [pts], False, colour, 1)
+
+    def close(self) -> None:
+        if self._stream is not None:
+            for packet in self._stream.encode():
+                self._container.mux(packet)
+        self._container.close()
