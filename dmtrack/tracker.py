@@ -89,6 +89,16 @@ class Tracker:
         self._last_time: float | None = None
         self.dropped_detections = 0  # non-finite or empty boxes rejected so far
 
+    @property
+    def tracks_created(self) -> int:
+        """Identities this tracker has handed out so far (ids are 1..tracks_created)."""
+        return self._next_id - 1
+
+    @property
+    def num_live(self) -> int:
+        """Tracks held now (new, tracked and lost)."""
+        return len(self._tracks)
+
     # ------------------------------------------------------------------------------------------
     def update(
         self,

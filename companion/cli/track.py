@@ -27,9 +27,11 @@ def demo_dir() -> Path:
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("track", help="track a detection file (MOTChallenge det format)",
                        description="Track objects in a saved detection file and write MOTChallenge results.")
-    p.add_argument("dets", nargs="?", help="detections: frame,-1,x,y,w,h,score,cls_or_-1,-1,-1")
+    p.add_argument("dets", nargs="?",
+                   help="detections file (frame,-1,x,y,w,h,score,cls_or_-1,-1,-1), or a folder of sequences "
+                        "(<seq>/det/det.txt or <seq>/det.txt): then --out is a folder and gets <seq>.txt each")
     p.add_argument("--demo", action="store_true", help="use the detections of the bundled demo recording")
-    p.add_argument("--out", required=True, help="results file to write")
+    p.add_argument("--out", required=True, help="results file to write (a folder when DETS is a folder)")
     p.add_argument("--format", choices=("mot", "visdrone"), default="mot",
                    help="results layout: MOTChallenge, or VisDrone-MOT with the class column (default mot)")
     p.add_argument("--config", help="tracker YAML (default: built-in defaults = configs/tracker.yaml)")
@@ -46,11 +48,34 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    dets_path = _dets_path(args)
+    if dets_path.is_dir():
+        sequences = find_sequences(dets_path)
+        if not sequences:
+            raise CliError(f"{dets_path}: no <seq>/det/det.txt or <seq>/det.txt inside")
+        for name, path in sequences:
+            track_file(args, path, Path(args.out) / f"{name}.txt")
+        return 0
+    track_file(args, dets_path, Path(args.out))
+    return 0
+
+
+def find_sequences(folder: Path) -> list[tuple[str, Path]]:
+    """(name, det file) of every sequence folder inside `folder`, sorted by name."""
+    found = []
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
+        for candidate in (sub / "det" / "det.txt", sub / "det.txt"):
+            if candidate.is_file():
+                found.append((sub.name, candidate))
+                break
+    return found
+
+
+def track_file(args: argparse.Namespace, dets_path: Path, out_path: Path) -> None:
     from dmtrack import ConfigError, Tracker, load_tracker_config
     from dmtrack.formats.errors import FormatError
     from dmtrack.formats.mot import MotResultWriter, read_mot_detections
 
-    dets_path = _dets_path(args)
     try:
         table = read_mot_detections(dets_path, skip_bad_lines=args.skip_bad_lines)
     except FormatError as exc:
@@ -76,21 +101,20 @@ def run(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     tracker_seconds = 0.0
-    with MotResultWriter(args.out, class_column=args.format == "visdrone") as writer:
+    with MotResultWriter(out_path, class_column=args.format == "visdrone") as writer:
         for frame, dets in tqdm(table.by_frame(num_frames), total=num_frames, unit="frame",
-                                disable=not sys.stderr.isatty(), desc="tracking"):
+                                disable=not sys.stderr.isatty(), desc=dets_path.parent.name or "tracking"):
             t0 = time.perf_counter()
             tracks = tracker.update(dets)
             tracker_seconds += time.perf_counter() - t0
             writer.write_frame(frame, tracks)
     wall = time.perf_counter() - started
     print(
-        f"dmtrack track: {num_frames} frames, {tracker._next_id - 1} tracks, {writer.rows_written} rows -> {args.out} "
+        f"dmtrack track: {num_frames} frames, {tracker.tracks_created} tracks, {writer.rows_written} rows -> {out_path} "
         f"({config.motion}+{config.fusion}, assoc {config.assoc}; tracker {1000 * tracker_seconds / max(num_frames, 1):.2f} ms/frame, "
         f"{num_frames / max(wall, 1e-9):.0f} frames/s overall)",
         file=sys.stderr,
     )
-    return 0
 
 
 def _dets_path(args: argparse.Namespace) -> Path:
@@ -104,8 +128,8 @@ def _dets_path(args: argparse.Namespace) -> Path:
     if not args.dets:
         raise CliError("DETS is required (or --demo for the bundled recording)")
     path = Path(args.dets)
-    if not path.is_file():
-        raise CliError(f"{path}: no such detection file")
+    if not path.exists():
+        raise CliError(f"{path}: no such detection file or folder")
     return path
 
 
