@@ -19,7 +19,8 @@ from pymavlink import mavutil  # noqa: E402  (must follow the environment variab
 
 log = logging.getLogger(__name__)
 
-DIALECT = "ardupilotmega"
+#: pymavlink's default dialect ("all" in 2.4.50: common + ardupilotmega + the others)
+DIALECT = getattr(mavutil, "current_dialect", None) or "all"
 
 if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":  # pragma: no cover - import order
     log.warning("pymavlink was imported before mav/ with MAVLink 1; switching to the MAVLink 2 %s dialect", DIALECT)
