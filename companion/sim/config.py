@@ -1,0 +1,231 @@
+"""Scenario configuration of the recording generator: frozen dataclasses, one per concern.
+
+A :class:`ScenarioConfig` fully determines a recording together with its ``seed``: every random
+draw comes from ``np.random.default_rng`` streams derived from the seed (see
+:func:`companion.sim.generate.rng_streams`), and the only absolute time is ``unix_start``.
+
+Units: metres, seconds, degrees for angles written by people (mounts, look-down angles), radians
+inside the code. World frame: local NED around the home point ``home_lat/lon/alt``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+__all__ = [
+    "FlightSpec",
+    "GimbalSpec",
+    "TargetSpec",
+    "DetectorNoise",
+    "TelemetryNoise",
+    "RenderSpec",
+    "GcsCommand",
+    "ScenarioConfig",
+]
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """The vehicle's path and attitude.
+
+    kind            hover | survey | highway | orbit | aggressive
+    altitude_m      height above the ground plane (down = -altitude_m)
+    speed_mps       cruise ground speed (survey/highway/aggressive), tangential speed for orbit
+    heading_deg     initial course (0 north, 90 east)
+    orbit_radius_m  orbit radius (kind orbit)
+    hover_drift_m   amplitude of the slow position wander of a hovering vehicle
+    yaw_steps_deg   abrupt yaw steps (aggressive): amplitude of each step
+    yaw_step_every_s  mean interval between yaw steps
+    roll_steps_deg  abrupt roll/pitch disturbance amplitude (aggressive)
+    vibration_deg   amplitude of the airframe vibration (sum of sinusoids 6–14 Hz + noise)
+    accel_mps2      peak longitudinal acceleration of speed changes (aggressive)
+    """
+
+    kind: str = "hover"
+    altitude_m: float = 40.0
+    speed_mps: float = 0.0
+    heading_deg: float = 0.0
+    orbit_radius_m: float = 60.0
+    hover_drift_m: float = 0.3
+    yaw_steps_deg: float = 0.0
+    yaw_step_every_s: float = 2.0
+    roll_steps_deg: float = 0.0
+    vibration_deg: float = 0.05
+    accel_mps2: float = 0.0
+
+
+@dataclass(frozen=True)
+class GimbalSpec:
+    """A stabilised gimbal (component 154) reporting GIMBAL_DEVICE_ATTITUDE_STATUS.
+
+    flags           64 = yaw in earth frame, 32 = yaw in vehicle frame (how q is reported)
+    pitch_deg       commanded camera pitch relative to the horizon (-90 = nadir)
+    yaw_mode        "follow" (camera yaw follows vehicle yaw through a 0.5 s low-pass),
+                    "poi" (camera points at the orbit centre / point of interest)
+    residual_deg    RMS of the stabilisation error (slow random wander)
+    rate_hz         GIMBAL_DEVICE_ATTITUDE_STATUS rate
+    """
+
+    flags: int = 64
+    pitch_deg: float = -60.0
+    yaw_mode: str = "follow"
+    residual_deg: float = 0.15
+    rate_hz: float = 50.0
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """The population of ground targets (counts are those alive at the start; more enter later).
+
+    n_car, n_van, n_truck, n_bus, n_pedestrian   initial counts around the view
+    spawn_per_s       mean rate of new targets entering the area (Poisson)
+    static_fraction   share of vehicles parked (never move)
+    road_bias         share of vehicles that drive along the main road axis (highway lanes)
+    vehicle_speed_mps mean cruise speed of vehicles; pedestrians walk at ~1.3 m/s
+    """
+
+    n_car: int = 12
+    n_van: int = 3
+    n_truck: int = 2
+    n_bus: int = 1
+    n_pedestrian: int = 10
+    spawn_per_s: float = 0.5
+    static_fraction: float = 0.15
+    road_bias: float = 0.5
+    vehicle_speed_mps: float = 9.0
+
+
+@dataclass(frozen=True)
+class DetectorNoise:
+    """Detector-noise model turning ground truth into ``det.txt`` (see :mod:`companion.sim.detector`).
+
+    enabled           False: det.txt = gt boxes with score 1 (noise off)
+    p_max             detection probability of a large, fully visible object
+    size_half_px      box size (sqrt(w h)) at which the probability is half of p_max
+    occlusion_power   p *= visibility ** occlusion_power
+    dropout_start     per-frame probability that a track enters a dropout (several frames missed)
+    dropout_mean_frames  mean dropout length (geometric)
+    jitter_centre     centre jitter σ as a fraction of the box size
+    jitter_size       log-normal σ of width/height
+    fp_per_frame      mean false positives per frame (Poisson); a third persist for several frames
+    low_score_share   target share of true detections scored below 0.5 (small/occluded ones first)
+    """
+
+    enabled: bool = True
+    p_max: float = 0.97
+    size_half_px: float = 9.0
+    occlusion_power: float = 1.5
+    dropout_start: float = 0.01
+    dropout_mean_frames: float = 6.0
+    jitter_centre: float = 0.04
+    jitter_size: float = 0.06
+    fp_per_frame: float = 2.0
+    low_score_share: float = 0.25
+
+
+@dataclass(frozen=True)
+class TelemetryNoise:
+    """Sensor noise on the logged telemetry and jitter on the tlog record times.
+
+    enabled           False: messages carry the true values (record jitter is kept)
+    attitude_deg      σ of roll/pitch noise (yaw: 2×)
+    position_m        σ of LOCAL_POSITION_NED noise (horizontal; vertical: 1.5×)
+    velocity_mps      σ of velocity noise
+    gimbal_deg        σ of the reported gimbal attitude noise
+    link_latency_s    mean transport delay from sample time to record time
+    link_jitter_s     mean of the exponential extra delay on top
+    """
+
+    enabled: bool = True
+    attitude_deg: float = 0.05
+    position_m: float = 0.05
+    velocity_mps: float = 0.05
+    gimbal_deg: float = 0.05
+    link_latency_s: float = 0.004
+    link_jitter_s: float = 0.003
+
+
+@dataclass(frozen=True)
+class RenderSpec:
+    """Video rendering.
+
+    motion_blur       blur along the image motion during the exposure (exposure_s)
+    exposure_s        exposure time for the blur length
+    sensor_noise      σ of the additive sensor noise in grey levels (0 = off)
+    crf               libx264 constant rate factor (higher = smaller file)
+    x264_preset       libx264 speed preset
+    texture_m_per_px  ground texture resolution (coarsened automatically for big areas)
+    """
+
+    motion_blur: bool = False
+    exposure_s: float = 0.008
+    sensor_noise: float = 2.0
+    crf: int = 28
+    x264_preset: str = "superfast"
+    texture_m_per_px: float = 0.08
+
+
+@dataclass(frozen=True)
+class GcsCommand:
+    """A ground-station command scripted into the tlog at a frame.
+
+    kind      track_point | track_rect | stop | select
+    frame     frame number (from 1) at whose stamp the command is sent
+    target_id gt id the point / rectangle / selection refers to (None for stop)
+    """
+
+    frame: int
+    kind: str
+    target_id: int | None = None
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Everything a recording depends on (with ``seed``)."""
+
+    preset: str = "hover"
+    seed: int = 0
+    frames: int = 300
+    fps: float = 30.0
+    width: int = 1280
+    height: int = 720
+    hfov_deg: float = 70.0
+    mount_roll_deg: float = 0.0
+    mount_pitch_deg: float = -90.0
+    mount_yaw_deg: float = 0.0
+    capture_delay_s: float = 0.03
+    frame_jitter_s: float = 0.0005
+    flight: FlightSpec = field(default_factory=FlightSpec)
+    gimbal: GimbalSpec | None = None
+    targets: TargetSpec = field(default_factory=TargetSpec)
+    detector: DetectorNoise = field(default_factory=DetectorNoise)
+    telemetry: TelemetryNoise = field(default_factory=TelemetryNoise)
+    render: RenderSpec = field(default_factory=RenderSpec)
+    attitude_rate_hz: float = 50.0
+    position_rate_hz: float = 10.0
+    telemetry_lead_s: float = 2.0
+    telemetry_tail_s: float = 2.0
+    boot_age_s: float = 97.3
+    unix_start: float = 1_767_225_600.0  # 2026-01-01T00:00:00Z, the fixed epoch base
+    home_lat: float = 47.397742
+    home_lon: float = 8.545594
+    home_alt: float = 488.0
+    commands: tuple[GcsCommand, ...] = ()
+    attitude_from: str | None = None
+    attitude_offset_s: float = 0.0
+    video: bool = True
+    command_line: str | None = None
+
+    def with_(self, **kw) -> "ScenarioConfig":
+        """A copy with fields replaced (nested specs are replaced whole)."""
+        return replace(self, **kw)
+
+    def noise_off(self) -> "ScenarioConfig":
+        """Same scenario with telemetry noise, detector noise, frame jitter and sensor noise off."""
+        return replace(
+            self,
+            frame_jitter_s=0.0,
+            detector=replace(self.detector, enabled=False),
+            telemetry=replace(self.telemetry, enabled=False),
+            render=replace(self.render, sensor_noise=0.0, motion_blur=False),
+            gimbal=None if self.gimbal is None else replace(self.gimbal, residual_deg=self.gimbal.residual_deg),
+        )
