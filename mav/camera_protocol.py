@@ -11,7 +11,7 @@ HEARTBEAT (0)
     ``system_status`` MAV_STATE_ACTIVE, 1 Hz by default.
 CAMERA_INFORMATION (259)
     ``flags`` CAMERA_CAP_FLAGS_HAS_TRACKING_POINT (512) | HAS_TRACKING_RECTANGLE (1024) |
-    HAS_TRACKING_GEO_STATUS (2048) (+ CAPTURE_VIDEO (2) / HAS_VIDEO_STREAM (256) when configured),
+    HAS_TRACKING_GEO_STATUS (2048) (+ CAPTURE_VIDEO (1) / HAS_VIDEO_STREAM (256) when configured),
     vendor / model names (32 bytes, NUL-padded), resolution. Sent on MAV_CMD_REQUEST_MESSAGE.
 CAMERA_TRACKING_IMAGE_STATUS (275)
     ``tracking_status``: IDLE 0 when nothing is selected; ACTIVE 1 while the selected track is
