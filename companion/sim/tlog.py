@@ -57,12 +57,12 @@ class _Sink:
 
 
 class TlogWriter:
-    """Collects packets with record times, writes them sorted (stable) to a .tlog."""
+    """Collects messages with send times, writes them as a .tlog sorted by record time."""
 
     def __init__(self, rng: np.random.Generator, latency_s: float, jitter_s: float, unix_start: float):
         self._enc: dict[tuple[int, int], mavlink2.MAVLink] = {}
         self._last_rec: dict[tuple[int, int], int] = {}
-        self.records: list[tuple[int, int, bytes]] = []
+        self._queue: list[tuple] = []
         self.counts: dict[str, int] = {}
         self.rng = rng
         self.latency_s = latency_s
@@ -75,21 +75,25 @@ class TlogWriter:
         return self._enc[src]
 
     def send(self, src: tuple[int, int], msg, sim_time: float, jitter: bool = True) -> None:
-        """Pack ``msg`` from ``src`` sent at sim time ``sim_time`` (s); record time adds link delay."""
-        buf = msg.pack(self.encoder(src))
+        """Queue ``msg`` from ``src``, sent at sim time ``sim_time`` (s); packed in time order on write."""
         delay = self.latency_s + (self.rng.exponential(self.jitter_s) if jitter and self.jitter_s > 0 else 0.0)
-        rec = int(round((self.unix_start + sim_time + delay) * 1e6))
-        last = self._last_rec.get(src, -1)
-        rec = max(rec, last + 1)
-        self._last_rec[src] = rec
-        self.records.append((rec, len(self.records), buf))
+        self._queue.append((src, float(sim_time), len(self._queue), delay, msg))
         name = msg.get_type()
         self.counts[name] = self.counts.get(name, 0) + 1
 
     def write(self, path: str | Path) -> None:
-        self.records.sort(key=lambda r: (r[0], r[1]))
+        """Pack per source in send order (sequence numbers), record time = send + delay kept
+        increasing per source, then write all records sorted by record time (stable)."""
+        records = []
+        for src, st, order, delay, msg in sorted(self._queue, key=lambda q: (q[1], q[2])):
+            buf = msg.pack(self.encoder(src))
+            rec = int(round((self.unix_start + st + delay) * 1e6))
+            rec = max(rec, self._last_rec.get(src, -1) + 1)
+            self._last_rec[src] = rec
+            records.append((rec, order, buf))
+        records.sort(key=lambda r: (r[0], r[1]))
         with open(path, "wb") as f:
-            for rec, _, buf in self.records:
+            for rec, _, buf in records:
                 f.write(struct.pack(">Q", rec))
                 f.write(buf)
 
