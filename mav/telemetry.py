@@ -332,6 +332,8 @@ class TelemetryStore:
                 return False
             self._pending.append((kind, clock, clock.epoch, boot_ms, values, what))
             return True
+        if self._pending:
+            self._flush_pending()   # older queued samples go in first
         return self._append(series, tg[0], values, tg[1], what, boot_ms)
 
     def _append(self, series: TimeSeries, t: float, values, gen: int, what: str, boot_ms) -> bool:

@@ -1,0 +1,233 @@
+"""mav.telemetry: the store fed with real MAVLink 2 packets (packed and parsed by pymavlink)."""
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import pytest
+
+from dmtrack.geometry.rotations import euler_to_quat, matrix_to_euler, quat_to_matrix, wrap_angle
+from mav._pymavlink import mavlink
+from mav.telemetry import TelemetryConfig, TelemetryStore
+from mav.timesync import TimeSyncConfig
+
+OFFSET = 1.7e9  # UNIX − boot
+
+
+class Sender:
+    """Packs messages as (sys, comp) and parses them back, like a link would deliver them."""
+
+    def __init__(self, sysid=1, compid=1):
+        self.enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.dec = mavlink.MAVLink(None)
+
+    def __call__(self, msg, recv):
+        buf = msg.pack(self.enc)
+        out = self.dec.decode(bytearray(buf))
+        out._timestamp = recv
+        return out
+
+
+ap = Sender(1, 1)
+
+
+def att(boot_ms, roll=0.0, pitch=0.0, yaw=0.0):
+    return mavlink.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+
+
+def systime(boot_ms, offset=OFFSET):
+    return mavlink.MAVLink_system_time_message(int(round((boot_ms * 1e-3 + offset) * 1e6)), boot_ms)
+
+
+def feed_flight(store, t0_ms=10_000, seconds=4.0, rate=50, yaw_rate=0.5, delay=0.02, sender=ap, offset=OFFSET):
+    for k in range(int(seconds * rate)):
+        b = t0_ms + int(1000 * k / rate)
+        recv = b * 1e-3 + offset + delay
+        if k % rate == 0:
+            store.handle(sender(systime(b, offset), recv))
+        store.handle(sender(att(b, 0.01, -0.02, yaw_rate * b * 1e-3), recv))
+        store.handle(sender(mavlink.MAVLink_local_position_ned_message(b, 0.5 * b * 1e-3, 0.0, -30.0, 0.5, 0, 0), recv))
+
+
+def test_attitude_interpolated_and_position_height():
+    store = TelemetryStore()
+    feed_flight(store)
+    t = 11.01 + OFFSET   # between samples 11.000 and 11.020
+    pose = store.pose_at(t)
+    assert pose is not None and store.last_reason == "ok"
+    roll, pitch, yaw = matrix_to_euler(pose.R_ned_body)
+    assert math.isclose(yaw, wrap_angle(0.5 * 11.01), abs_tol=1e-6)
+    assert math.isclose(roll, 0.01, abs_tol=1e-6) and math.isclose(pitch, -0.02, abs_tol=1e-6)
+    assert np.allclose(pose.position_ned, [0.5 * 11.01, 0, -30], atol=1e-4)
+    assert pose.height_agl == pytest.approx(30.0) and pose.gimbal is None
+    assert store.clock.source == "system_time" and abs(store.clock.offset - OFFSET) < 1e-6
+
+
+def test_reasons_before_after_and_stale():
+    store = TelemetryStore()
+    assert store.pose_at(OFFSET) is None and store.last_reason == "no_attitude"
+    feed_flight(store, seconds=2.0)
+    first, last = store.time_range()
+    assert store.pose_at(first - 0.1) is None and store.last_reason == "before_data"
+    assert store.pose_at(last + 0.1) is not None and store.last_detail == "extrapolated"
+    assert store.pose_at(last + 0.3) is None and store.last_reason == "stale"
+    assert not store.is_stale(now=last + 0.02 + 0.4)   # last received at last + 0.02
+    assert store.is_stale(now=last + 0.02 + 0.6)
+
+
+def test_yaw_wraps_through_180():
+    store = TelemetryStore()
+    store.handle(ap(systime(1000), 1.0 + OFFSET))
+    store.handle(ap(att(1000, yaw=math.radians(179)), 1.0 + OFFSET))
+    store.handle(ap(att(1020, yaw=math.radians(-179)), 1.02 + OFFSET))
+    pose = store.pose_at(1.01 + OFFSET)
+    assert abs(abs(math.degrees(matrix_to_euler(pose.R_ned_body)[2])) - 180.0) < 1e-6
+
+
+def test_attitude_quaternion_and_duplicates():
+    store = TelemetryStore()
+    store.handle(ap(systime(1000), 1.0 + OFFSET))
+    q = euler_to_quat(0.1, 0.2, 0.3)
+    for b in (1000, 1100):
+        store.handle(ap(mavlink.MAVLink_attitude_quaternion_message(b, *q, 0, 0, 0, [0, 0, 0, 0]), b * 1e-3 + OFFSET))
+        store.handle(ap(att(b, 0.1, 0.2, 0.3), b * 1e-3 + OFFSET))  # same instant: a duplicate
+    assert len(store.attitude) == 2 and store.dropped["duplicate"] == 2
+    r, p, y = matrix_to_euler(store.pose_at(1.05 + OFFSET).R_ned_body)
+    assert np.allclose([r, p, y], [0.1, 0.2, 0.3], atol=1e-9)
+
+
+def test_bad_samples_are_dropped_counted_and_logged(caplog):
+    store = TelemetryStore()
+    feed_flight(store, seconds=1.0)
+    with caplog.at_level(logging.WARNING, logger="mav.telemetry"):
+        assert not store.handle(ap(att(11_000, float("nan"), 0.0, 0.0), 11.0 + OFFSET))
+        assert not store.handle(ap(att(10_500, 0.0, 0.0, 0.0), 11.0 + OFFSET))           # out of order
+        assert not store.handle(ap(mavlink.MAVLink_local_position_ned_message(11_000, float("inf"), 0, 0, 0, 0, 0), 11.0 + OFFSET))
+        q0 = [0.0, 0.0, 0.0, 0.0]
+        assert not store.handle(ap(mavlink.MAVLink_attitude_quaternion_message(11_000, *q0, 0, 0, 0, q0), 11.0 + OFFSET))
+    assert store.dropped["nan"] == 2 and store.dropped["out_of_order"] == 1 and store.dropped["bad_quaternion"] == 1
+    text = caplog.text
+    assert "ATTITUDE roll/pitch/yaw" in text and "nan" in text
+    assert "time_boot_ms=10500 is earlier" in text and "norm 0.000" in text
+    # the store keeps working
+    assert store.handle(ap(att(11_000, 0.0, 0.0, 1.0), 11.0 + OFFSET))
+    assert store.pose_at(10.99 + OFFSET) is not None
+
+
+def test_unknown_and_foreign_messages_are_ignored(caplog):
+    store = TelemetryStore()
+    feed_flight(store, seconds=1.0)
+    n = len(store.attitude)
+    other = Sender(2, 1)  # another vehicle
+    store.handle(other(att(20_000, 1.0, 1.0, 1.0), 20 + OFFSET))
+    gcs = Sender(255, 190)
+    store.handle(gcs(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), 20 + OFFSET))
+    unknown_id = next(i for i in range(100, 400) if i not in mavlink.mavlink_map)
+    unk = mavlink.MAVLink_unknown(unknown_id, bytearray(b"\xfd\x00" + bytes(10)))
+    with caplog.at_level(logging.WARNING, logger="mav.telemetry"):
+        store.handle(unk)
+    assert len(store.attitude) == n and not store.vehicle.armed
+    assert store.ignored[f"UNKNOWN_{unknown_id}"] == 1 and f"UNKNOWN_{unknown_id}" in caplog.text
+
+
+def test_heartbeat_armed_and_mode():
+    store = TelemetryStore()
+    store.handle(ap(mavlink.MAVLink_heartbeat_message(2, 3, 128 | 1, 5, 4, 3), 1.0))  # copter, ArduPilot, LOITER
+    assert store.vehicle.armed and store.vehicle.mode == "LOITER"
+    store.handle(ap(mavlink.MAVLink_heartbeat_message(2, 3, 1, 4, 3, 3), 2.0))
+    assert not store.vehicle.armed
+
+
+@pytest.mark.parametrize("flags, expect", [(64, 64), (32, 32), (16, 64), (0, 32)])
+def test_gimbal_only_from_configured_device(flags, expect):
+    store = TelemetryStore(TelemetryConfig(gimbal_clock="autopilot"))
+    gimbal, impostor = Sender(1, 154), Sender(1, 155)
+    gq = euler_to_quat(0.0, -1.0, 0.2)
+    for k in range(50):
+        b = 10_000 + 20 * k
+        recv = b * 1e-3 + OFFSET
+        if k == 0:
+            store.handle(ap(systime(b), recv))
+        store.handle(ap(att(b), recv))
+        store.handle(gimbal(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, flags, list(gq), 0, 0, 0, 0), recv))
+        store.handle(impostor(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, flags, [1, 0, 0, 0], 0, 0, 0, 0), recv))
+    pose = store.pose_at(10.5 + OFFSET)
+    assert pose.gimbal is not None and pose.gimbal.flags == expect
+    assert np.allclose(pose.gimbal.q, gq, atol=1e-6)
+    assert store.counts["GIMBAL_DEVICE_ATTITUDE_STATUS"] == 50
+    # the gimbal stops while the autopilot goes on: the camera's attitude is unknown
+    for k in range(50, 100):
+        b = 10_000 + 20 * k
+        store.handle(ap(att(b), b * 1e-3 + OFFSET))
+    assert store.pose_at(11.9 + OFFSET) is None and store.last_reason == "gimbal_stale"
+
+
+def test_gimbal_own_clock_is_put_in_autopilot_time():
+    store = TelemetryStore()  # gimbal_clock='own': mapped through receive times + the measured skew
+    gimbal = Sender(1, 154)
+    gimbal_boot_offset = -123.456  # the gimbal booted 123 s before the autopilot
+    for k in range(150):
+        b = 10_000 + 20 * k
+        recv = b * 1e-3 + OFFSET + 0.01 + (0.005 if k % 3 else 0.0)
+        if k % 50 == 0:
+            store.handle(ap(systime(b), recv))
+        store.handle(ap(att(b), recv))
+        gq = euler_to_quat(0.0, -1.0, 0.001 * k)
+        gb = int(b - gimbal_boot_offset * 1000)
+        store.handle(gimbal(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, gb, 64, list(gq), 0, 0, 0, 0), recv))
+    pose = store.pose_at(12.0 + OFFSET)
+    yaw = matrix_to_euler(quat_to_matrix(pose.gimbal.q))[2]
+    assert abs(yaw - 0.001 * 100) < 0.001 * 2   # within ~2 samples (the link delay differences)
+
+
+def test_reboot_resets_mapping_and_nothing_is_interpolated_across(caplog):
+    store = TelemetryStore()
+    feed_flight(store, t0_ms=100_000, seconds=3.0)
+    last = store.time_range()[1]
+    # reboot 0.3 s later (shorter than stale_after_s): the boot clock restarts at 0.2 s
+    reboot_unix = last + 0.3
+    new_offset = reboot_unix - 0.2
+    with caplog.at_level(logging.WARNING, logger="mav.timesync"):
+        b = 200
+        store.handle(ap(att(b, 0.0, 0.0, 2.0), b * 1e-3 + new_offset + 0.02))
+    assert "reboot" in caplog.text and store.clock.reboots == 1
+    # the first post-reboot sample is placed at once with the carried skew (within 1 s, no SYSTEM_TIME)
+    assert store.clock.ready
+    assert abs(store.attitude.times[-1] - reboot_unix) < 0.005
+    # between the last pre-reboot and the first post-reboot sample: never interpolated
+    assert store.pose_at(last + 0.15) is None and store.last_reason == "clock_jump"
+    feed_flight(store, t0_ms=220, seconds=2.0, offset=new_offset)
+    assert abs(store.clock.offset - new_offset) < 1e-6 and store.clock.source == "system_time"
+    assert store.pose_at(reboot_unix + 0.5) is not None
+
+
+def test_reboot_gap_in_real_time_without_skew_waits_at_most_mapping_wait():
+    store = TelemetryStore(TelemetryConfig(time=TimeSyncConfig(source="auto")))
+    # no SYSTEM_TIME at all: the mapping comes from receive times after mapping_wait_s (1 s) of boot time
+    for k in range(100):
+        b = 5000 + 20 * k
+        store.handle(ap(att(b, yaw=0.01 * k), b * 1e-3 + OFFSET + 0.01))
+        if k == 49:
+            assert not store.clock.ready and len(store.attitude) == 0
+    assert store.clock.ready and store.clock.source == "receive"
+    assert len(store.attitude) == 100   # the queued samples were placed
+    assert abs(store.attitude.times[0] - (5.0 + OFFSET + 0.01)) < 1e-6
+
+
+def test_ring_buffer_is_bounded():
+    store = TelemetryStore(TelemetryConfig(capacity=64))
+    feed_flight(store, seconds=4.0)
+    assert len(store.attitude) == 64
+    t = store.attitude.times
+    assert np.all(np.diff(t) > 0) and store.pose_at(t[-10]) is not None
+    assert store.pose_at(t[0] - 0.01) is None
+
+
+def test_config_validation_names_field():
+    with pytest.raises(ValueError, match="stale_after_s"):
+        TelemetryConfig(stale_after_s=-1)
+    with pytest.raises(ValueError, match="autopilot"):
+        TelemetryConfig(autopilot=(1,))
+    with pytest.raises(ValueError, match="height_source"):
+        TelemetryConfig(height_source="baro")
