@@ -47,8 +47,8 @@ import numpy as np
 
 from dmtrack.geometry.camera import GimbalAttitude
 from dmtrack.geometry.geodetic import geodetic_to_ned
-from dmtrack.geometry.poses import CameraPose
-from dmtrack.geometry.rotations import euler_to_quat, quat_slerp, quat_to_matrix
+from dmtrack.geometry.poses import CameraPose, quat4_to_matrix, slerp4
+from dmtrack.geometry.rotations import euler_to_quat
 from mav.timesync import AutopilotClock, TimeSyncConfig
 
 log = logging.getLogger(__name__)
@@ -495,7 +495,7 @@ class TelemetryStore:
                 return None, "stale", f"t = {t:.3f} is {dt:.3f} s after the newest attitude ({times[-1]:.3f})"
             if dt == 0 or n < 2 or gens[-2] != gens[-1] or times[-1] - times[-2] > self.config.stale_after_s:
                 return q[-1].copy(), "ok", "held"
-            return quat_slerp(q[-2], q[-1], (t - times[-2]) / (times[-1] - times[-2])), "ok", "extrapolated"
+            return slerp4(q[-2], q[-1], (t - times[-2]) / (times[-1] - times[-2])), "ok", "extrapolated"
         t0, t1 = times[i - 1], times[i]
         if gens[i - 1] != gens[i]:
             return None, "clock_jump", f"t = {t:.3f} lies between {t0:.3f} and {t1:.3f} across a reboot/clock step"
@@ -503,7 +503,7 @@ class TelemetryStore:
             return None, "gap", f"t = {t:.3f}: attitude samples {t0:.3f} and {t1:.3f} are {t1 - t0:.3f} s apart"
         if t == t0:
             return q[i - 1].copy(), "ok", ""
-        return quat_slerp(q[i - 1], q[i], (t - t0) / (t1 - t0)), "ok", ""
+        return slerp4(q[i - 1], q[i], (t - t0) / (t1 - t0)), "ok", ""
 
     def _interp_series(self, s: TimeSeries, t: float, max_gap: float, hold: float):
         """Linear interpolation of a series at t (within max_gap), or the newest/oldest row within hold."""
@@ -554,7 +554,7 @@ class TelemetryStore:
             gimbal = GimbalAttitude(q=tuple(float(x) for x in gq), flags=_gimbal_frame_flags(flags))
         pose = CameraPose(
             unix_time=t,
-            R_ned_body=quat_to_matrix(q),
+            R_ned_body=quat4_to_matrix(q),
             position_ned=position,
             height_agl=height,
             gimbal=gimbal,

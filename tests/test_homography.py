@@ -130,3 +130,25 @@ def test_slerp_interpolation_wraps_yaw():
     q = interp_quat(0.0, q0, 1.0, q1, 0.5)
     R = quat_to_matrix(q)
     assert math.isclose(abs(math.degrees(math.atan2(R[1, 0], R[0, 0]))), 180.0, abs_tol=1e-9)
+
+
+def test_scalar_quaternion_helpers_equal_array_versions():
+    from dmtrack.geometry.homography import TelemetryHomography
+    from dmtrack.geometry.poses import quat4_to_matrix, slerp4
+    from dmtrack.geometry.rotations import quat_slerp
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q0, q1 = rng.normal(size=4), rng.normal(size=4)
+        q0, q1 = q0 / np.linalg.norm(q0), q1 / np.linalg.norm(q1)
+        a = rng.uniform(-0.2, 1.3)
+        assert np.allclose(slerp4(q0, q1, a), quat_slerp(q0, q1, a), atol=1e-12)
+        assert np.allclose(quat4_to_matrix(q0), quat_to_matrix(q0), atol=1e-12)
+    assert np.allclose(slerp4(q0, q0, 0.5), q0, atol=1e-12)
+    # the cached per-frame path equals the reference formula
+    p1 = CameraPose(0.0, euler_to_matrix(0.05, -0.03, 0.4), np.array([3.0, -2.0, -80.0]), 80.0)
+    p2 = CameraPose(0.033, euler_to_matrix(0.07, -0.01, 0.43), np.array([4.5, -1.2, -79.5]), 79.5)
+    from dmtrack.geometry.homography import relative_motion
+
+    R, t, n, d = relative_motion(p1, p2, CAM)
+    assert np.allclose(TelemetryHomography(CAM)(p1, p2), plane_homography(CAM.K, R, t, n, d), atol=1e-12)

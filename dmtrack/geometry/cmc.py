@@ -29,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from dmtrack.geometry.homography import telemetry_homography
+from dmtrack.geometry.homography import TelemetryHomography
 from dmtrack.geometry.image_cmc import ImageMotionConfig, ImageMotionEstimator
 
 log = logging.getLogger(__name__)
@@ -143,6 +143,7 @@ class TelemetryMotionSource(CameraMotionSource):
         self.latency_s = float(latency_s)
         self.use_translation = use_translation
         self.min_height_m = min_height_m
+        self._homography = TelemetryHomography(camera, use_translation=use_translation, min_height_m=min_height_m)
         self._prev = None
         self.last_reason = "first frame"
 
@@ -165,7 +166,7 @@ class TelemetryMotionSource(CameraMotionSource):
         if prev is None:
             self.last_reason = "no pose for the previous frame"
             return None
-        return telemetry_homography(prev, pose, self.camera, use_translation=self.use_translation, min_height_m=self.min_height_m)
+        return self._homography(prev, pose)
 
     def _motion(self, frame_index, unix_time, gray_frame):
         H = self.homography(unix_time)

@@ -25,7 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from dmtrack.geometry.camera import camera_rotation
+
 __all__ = [
+    "TelemetryHomography",
     "rotation_homography",
     "plane_homography",
     "relative_motion",
@@ -90,12 +93,53 @@ def telemetry_homography(pose1, pose2, camera, *, use_translation: bool = True, 
 
     pose1, pose2: :class:`dmtrack.geometry.poses.CameraPose`; camera:
     :class:`dmtrack.geometry.camera.CameraModel` (its K; mount, or the poses' gimbal attitude).
+    For one call per frame use :class:`TelemetryHomography` (caches K, K⁻¹, the mount, and each
+    pose's camera rotation).
     """
-    R, t, n, d = relative_motion(pose1, pose2, camera)
-    K = camera.K
-    if use_translation and t is not None and d is not None and d >= min_height_m:
-        return plane_homography(K, R, t, n, d)
-    return rotation_homography(K, R)
+    return TelemetryHomography(camera, use_translation=use_translation, min_height_m=min_height_m)(pose1, pose2)
+
+
+class TelemetryHomography:
+    """``telemetry_homography`` with the camera's constants cached (the per-frame path).
+
+    K (3, 3), K⁻¹ (3, 3) and R_body_cam (3, 3) are computed once; ``camera_rotation(pose)`` is
+    memoised for the last two poses, so frame k's pose is rotated once and reused as frame k+1's
+    predecessor.
+    """
+
+    def __init__(self, camera, *, use_translation: bool = True, min_height_m: float = 1.0) -> None:
+        self.camera = camera
+        self.K = np.asarray(camera.K, dtype=np.float64)
+        self.K_inv = np.linalg.inv(self.K)
+        self.R_body_cam = np.asarray(camera.R_body_cam, dtype=np.float64)
+        self.use_translation = use_translation
+        self.min_height_m = float(min_height_m)
+        self._memo: list = []   # [(pose, R_ned_cam)] for the last two poses
+
+    def camera_rotation(self, pose) -> np.ndarray:
+        """R_ned_cam (3, 3) of a pose (fixed mount, or its gimbal attitude; DESIGN.md §2)."""
+        for p, R in self._memo:
+            if p is pose:
+                return R
+        R = camera_rotation(pose.R_ned_body, self.R_body_cam, pose.gimbal)
+        self._memo = (self._memo + [(pose, R)])[-2:]
+        return R
+
+    def __call__(self, pose1, pose2) -> np.ndarray:
+        R1 = self.camera_rotation(pose1)            # R_ned_c1
+        R2 = self.camera_rotation(pose2)            # R_ned_c2
+        M = R2.T @ R1                               # R_c2←c1
+        d = pose1.height_agl
+        if (
+            self.use_translation and d is not None and d >= self.min_height_m
+            and pose1.position_ned is not None and pose2.position_ned is not None
+            and pose1.position_frame == pose2.position_frame
+        ):
+            t = R2.T @ (np.asarray(pose1.position_ned, dtype=np.float64) - np.asarray(pose2.position_ned, dtype=np.float64))
+            n = -R1[2]                              # −R1ᵀ e_d: world up in camera-1 coordinates
+            M = M - np.outer(t, n) / d              # R − t nᵀ / d
+        H = self.K @ M @ self.K_inv
+        return H / H[2, 2]
 
 
 def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -1,0 +1,132 @@
+"""Camera-motion compensation speed (targets: telemetry ≤ 0.3 ms/frame, image ≤ 25 ms/frame at 1280×720).
+
+    python bench/bench_cmc.py [--frames 300] [--tlog ../shared/data/tlogs/quadplane_sitl.tlog]
+
+telemetry: a TelemetryStore holding 60 s of 50 Hz ATTITUDE + LOCAL_POSITION_NED (real MAVLink
+packets), then per frame ``TelemetryMotionSource.motion_for_frame`` = two store queries (slerp,
+position interpolation) + the plane-induced homography. With --tlog (default: the shared SITL log
+when present) the same on the real log's store.
+image: ``ImageMotionEstimator.update`` on 1280×720 gray frames of a textured scene warped by known
+small homographies; prints ms/frame and the corner transfer error against the true H.
+One thread for OpenCV (``cv2.setNumThreads(1)``) unless --threads is given.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from dmtrack.geometry.camera import CameraModel  # noqa: E402
+from dmtrack.geometry.cmc import make_cmc_source  # noqa: E402
+from dmtrack.geometry.homography import apply_homography  # noqa: E402
+from dmtrack.geometry.image_cmc import ImageMotionEstimator  # noqa: E402
+from mav._pymavlink import mavlink  # noqa: E402
+from mav.telemetry import TelemetryConfig, TelemetryStore  # noqa: E402
+
+CAM = CameraModel(fx=1000.0, fy=1000.0, cx=640.0, cy=360.0, width=1280, height=720, mount_pitch=-90.0, latency_s=0.03)
+OFFSET = 1.7e9
+
+
+def synthetic_store(seconds=60.0, rate=50) -> TelemetryStore:
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dec = mavlink.MAVLink(None)
+    store = TelemetryStore(TelemetryConfig(capacity=int(seconds * rate) + 16))
+    for k in range(int(seconds * rate)):
+        b = 1000 + int(1000 * k / rate)
+        t = b * 1e-3
+        msgs = [
+            mavlink.MAVLink_attitude_message(b, 0.05 * math.sin(2 * t), 0.03 * math.cos(t), 0.2 * t, 0, 0, 0),
+            mavlink.MAVLink_local_position_ned_message(b, 2 * t, 0.5 * t, -60.0, 0, 0, 0),
+        ]
+        if k % rate == 0:
+            msgs.append(mavlink.MAVLink_system_time_message(int((t + OFFSET) * 1e6), b))
+        for m in msgs:
+            d = dec.decode(bytearray(m.pack(enc)))
+            d._timestamp = t + OFFSET + 0.02
+            store.handle(d)
+    return store
+
+
+def bench_telemetry(store: TelemetryStore, t0: float, t1: float, frames: int, label: str) -> float:
+    src = make_cmc_source("telemetry", pose_provider=store, camera=CAM)
+    times = np.linspace(t0, t1, frames)
+    src.motion_for_frame(0, times[0])
+    t = time.perf_counter()
+    for k, ft in enumerate(times[1:], 1):
+        src.motion_for_frame(k, ft)
+    ms = (time.perf_counter() - t) * 1e3 / (frames - 1)
+    print(f"telemetry CMC ({label}): {ms:.3f} ms/frame over {frames - 1} frames; sources {dict(src.counts)}")
+    return ms
+
+
+def bench_image(frames: int) -> float:
+    import cv2
+
+    rng = np.random.default_rng(0)
+    W, H = 1280, 720
+    big = cv2.resize(rng.uniform(0, 255, (H // 8, W // 8)).astype(np.float32), (W, H), interpolation=cv2.INTER_CUBIC)
+    fine = cv2.GaussianBlur(rng.uniform(0, 255, (H, W)).astype(np.float32), (0, 0), 1.5)
+    base = np.clip(0.6 * big + 0.4 * fine, 0, 255).astype(np.uint8)
+    T = np.array([[1, 0, -W / 2], [0, 1, -H / 2], [0, 0, 1.0]])
+    # a sequence: each frame = the previous warped by a small random H
+    seq, Hs = [base], []
+    cur = np.eye(3)
+    for _ in range(frames):
+        a = np.radians(rng.normal(0, 0.5))
+        M = np.array([[math.cos(a), -math.sin(a), rng.normal(0, 6)], [math.sin(a), math.cos(a), rng.normal(0, 6)], [0, 0, 1.0]])
+        Hk = np.linalg.inv(T) @ M @ T
+        cur = Hk @ cur
+        seq.append(cv2.warpPerspective(base, cur, (W, H), borderMode=cv2.BORDER_REFLECT))
+        Hs.append(Hk)
+    est = ImageMotionEstimator()
+    est.update(seq[0])
+    corners = np.array([[0, 0], [W - 1, 0], [W - 1, H - 1], [0, H - 1]], float)
+    errs, dts = [], []
+    for k in range(1, len(seq)):
+        t = time.perf_counter()
+        Hest = est.update(seq[k])
+        dts.append(time.perf_counter() - t)
+        if Hest is not None:
+            errs.append(np.linalg.norm(apply_homography(Hest, corners) - apply_homography(Hs[k - 1], corners), axis=1).max())
+    ms = 1e3 * float(np.mean(dts))
+    print(
+        f"image CMC 1280x720: {ms:.1f} ms/frame (median {1e3 * np.median(dts):.1f}, p95 {1e3 * np.percentile(dts, 95):.1f}) "
+        f"over {len(dts)} frames; estimates {len(errs)}/{len(dts)}, corner error median {np.median(errs):.2f} px, "
+        f"max {np.max(errs):.2f} px; inliers (last) {est.last.inliers}"
+    )
+    return ms
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--tlog", default=str(ROOT.parent / "shared" / "data" / "tlogs" / "quadplane_sitl.tlog"))
+    args = ap.parse_args(argv)
+    import cv2
+
+    cv2.setNumThreads(args.threads)
+    store = synthetic_store()
+    r = store.time_range()
+    tel = bench_telemetry(store, r[0] + 1, r[1] - 1, max(args.frames, 1000), "synthetic 50 Hz")
+    if Path(args.tlog).is_file():
+        from mav.logs import load_tlog_store
+
+        real = load_tlog_store(args.tlog)
+        rr = real.time_range()
+        bench_telemetry(real, rr[0] + 20, rr[0] + 90, max(args.frames, 1000), "SITL tlog")
+    img = bench_image(args.frames)
+    ok = tel <= 0.3 and img <= 25.0
+    print(f"targets: telemetry <= 0.3 ms ({'ok' if tel <= 0.3 else 'MISSED'}), image <= 25 ms ({'ok' if img <= 25 else 'MISSED'})")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
