@@ -15,6 +15,12 @@ does) and counts the rest: ``unsigned_dropped`` (no signature) and ``bad_signatu
 (wrong key or old timestamp; told apart by pymavlink's ``badsig_count`` moving just before the
 callback).
 
+Stream lock-out fix. pymavlink 2.4.50's ``check_signature`` stores a packet's timestamp for its
+stream *before* it verifies the signature, so a single forged packet with a far-future timestamp
+would make every later genuine packet of that stream look "old" and lock the GCS out. ``ensure``
+wraps the encoder's ``check_signature`` so that a failed check leaves the stream's timestamp as it
+was (tested in ``tests/test_mav_signing.py``).
+
 Keys: a file holding 32 raw bytes or 64 hex characters (surrounding whitespace allowed). The key
 and its file contents are never logged or put in exception messages; errors name the path only.
 
@@ -110,6 +116,28 @@ class SigningConfig:
         )
 
 
+def _guard_stream_timestamps(mav) -> None:
+    """Make a failed signature check leave ``signing.stream_timestamps`` untouched (module doc)."""
+    orig = mav.check_signature
+    if getattr(orig, "_dmtrack_guarded", False):
+        return
+
+    def check_signature(msgbuf, srcSystem, srcComponent):
+        stamps = mav.signing.stream_timestamps
+        key = (msgbuf[-13], srcSystem, srcComponent)         # (link id, sysid, compid), as pymavlink keys it
+        had, old = key in stamps, stamps.get(key)
+        ok = orig(msgbuf, srcSystem, srcComponent)
+        if not ok:
+            if had:
+                stamps[key] = old
+            else:
+                stamps.pop(key, None)
+        return ok
+
+    check_signature._dmtrack_guarded = True
+    mav.check_signature = check_signature
+
+
 class Signing:
     """Applies signing to MAVLink encoders (``link.mav`` or a ``mavfile``) and counts drops.
 
@@ -181,6 +209,7 @@ class Signing:
             s.allow_unsigned_callback = self._callback
             s.link_id = self.config.link_id
             s.timestamp = ts
+        _guard_stream_timestamps(mav)
         self._applied.add(id(mav))
         self._objects.append(mav)
         del self._objects[:-8]                   # keep the last few alive so that id() stays unique
