@@ -47,7 +47,7 @@ import numpy as np
 
 from dmtrack.geometry.camera import GimbalAttitude
 from dmtrack.geometry.geodetic import geodetic_to_ned
-from dmtrack.geometry.poses import CameraPose, quat4_to_matrix, slerp4
+from dmtrack.geometry.poses import CameraPose, quat4_multiply, quat4_to_matrix, slerp4
 from dmtrack.geometry.rotations import euler_to_quat
 from mav.timesync import AutopilotClock, TimeSyncConfig
 
@@ -523,6 +523,45 @@ class TelemetryStore:
         a = (t - t0) / (t1 - t0)
         return (1.0 - a) * v[i - 1] + a * v[i]
 
+    def _gimbal_at(self, t: float, q_vehicle) -> GimbalAttitude | None:
+        """Gimbal attitude at t as an earth-frame GimbalAttitude (flags 64), or None.
+
+        Vehicle-frame samples (flag 32) are first made earth-frame *at their own sample times*,
+        q_earth,k = qz(ψ_vehicle(t_k)) ⊗ q_k (DESIGN.md §2: only the vehicle's yaw adds), then the
+        smooth earth-frame attitude is slerped to t — composing after interpolation would mix the
+        vehicle's yaw at t with gimbal samples taken at other times.
+        """
+        s, gap = self.gimbal, self.config.gimbal_max_gap_s
+        n = len(s)
+        times, vals = s.times, s.values
+        i = s.bracket(t)
+        if i == 0:
+            idx = [0] if times[0] - t <= gap else None
+        elif i == n:
+            idx = [n - 1] if t - times[-1] <= gap else None
+        elif times[i] - times[i - 1] > gap or s.generations[i - 1] != s.generations[i]:
+            idx = None
+        else:
+            idx = [i - 1, i]
+        if idx is None:
+            return None
+        earth = []
+        for j in idx:
+            qg = vals[j, :4]
+            if _gimbal_frame_flags(int(vals[j, 4])) == 32:
+                qv = self._interp_attitude(float(times[j]))[0]
+                if qv is None:
+                    qv = q_vehicle
+                w, x, y, z = (float(a) for a in qv)
+                half = 0.5 * math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+                qg = quat4_multiply((math.cos(half), 0.0, 0.0, math.sin(half)), qg)
+            earth.append(qg)
+        if len(earth) == 1:
+            qe = earth[0]
+        else:
+            qe = slerp4(earth[0], earth[1], (t - times[idx[0]]) / (times[idx[1]] - times[idx[0]]))
+        return GimbalAttitude(q=tuple(float(a) for a in qe), flags=64)
+
     def query(self, unix_time: float) -> PoseQuery:
         """Pose at a UNIX time with the reason when there is none (see REASONS)."""
         c = self.config
@@ -545,13 +584,9 @@ class TelemetryStore:
             height = float(-local[2])
         gimbal = None
         if len(self.gimbal):
-            g = self._interp_series(self.gimbal, t, c.gimbal_max_gap_s, c.gimbal_max_gap_s)
-            if g is None:
+            gimbal = self._gimbal_at(t, q)
+            if gimbal is None:
                 return PoseQuery(None, "gimbal_stale", f"t = {t:.3f}: no gimbal attitude within {c.gimbal_max_gap_s} s")
-            i = min(self.gimbal.bracket(t), len(self.gimbal) - 1)
-            flags = int(self.gimbal.values[i, 4])
-            gq = g[:4] / np.linalg.norm(g[:4])
-            gimbal = GimbalAttitude(q=tuple(float(x) for x in gq), flags=_gimbal_frame_flags(flags))
         pose = CameraPose(
             unix_time=t,
             R_ned_body=quat4_to_matrix(q),

@@ -134,8 +134,8 @@ def test_slerp_interpolation_wraps_yaw():
 
 def test_scalar_quaternion_helpers_equal_array_versions():
     from dmtrack.geometry.homography import TelemetryHomography
-    from dmtrack.geometry.poses import quat4_to_matrix, slerp4
-    from dmtrack.geometry.rotations import quat_slerp
+    from dmtrack.geometry.poses import quat4_multiply, quat4_to_matrix, slerp4
+    from dmtrack.geometry.rotations import quat_multiply, quat_slerp
 
     rng = np.random.default_rng(7)
     for _ in range(50):
@@ -144,6 +144,7 @@ def test_scalar_quaternion_helpers_equal_array_versions():
         a = rng.uniform(-0.2, 1.3)
         assert np.allclose(slerp4(q0, q1, a), quat_slerp(q0, q1, a), atol=1e-12)
         assert np.allclose(quat4_to_matrix(q0), quat_to_matrix(q0), atol=1e-12)
+        assert np.allclose(quat4_multiply(q0, q1), quat_multiply(q0, q1), atol=1e-12)
     assert np.allclose(slerp4(q0, q0, 0.5), q0, atol=1e-12)
     # the cached per-frame path equals the reference formula
     p1 = CameraPose(0.0, euler_to_matrix(0.05, -0.03, 0.4), np.array([3.0, -2.0, -80.0]), 80.0)

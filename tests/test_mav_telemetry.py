@@ -139,8 +139,8 @@ def test_heartbeat_armed_and_mode():
     assert not store.vehicle.armed
 
 
-@pytest.mark.parametrize("flags, expect", [(64, 64), (32, 32), (16, 64), (0, 32)])
-def test_gimbal_only_from_configured_device(flags, expect):
+@pytest.mark.parametrize("flags, earth", [(64, True), (32, False), (16, True), (0, False)])
+def test_gimbal_only_from_configured_device(flags, earth):
     store = TelemetryStore(TelemetryConfig(gimbal_clock="autopilot"))
     gimbal, impostor = Sender(1, 154), Sender(1, 155)
     gq = euler_to_quat(0.0, -1.0, 0.2)
@@ -149,17 +149,19 @@ def test_gimbal_only_from_configured_device(flags, expect):
         recv = b * 1e-3 + OFFSET
         if k == 0:
             store.handle(ap(systime(b), recv))
-        store.handle(ap(att(b), recv))
+        store.handle(ap(att(b, yaw=0.5), recv))
         store.handle(gimbal(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, flags, list(gq), 0, 0, 0, 0), recv))
         store.handle(impostor(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, flags, [1, 0, 0, 0], 0, 0, 0, 0), recv))
     pose = store.pose_at(10.5 + OFFSET)
-    assert pose.gimbal is not None and pose.gimbal.flags == expect
-    assert np.allclose(pose.gimbal.q, gq, atol=1e-6)
+    # the pose's gimbal attitude is always earth-frame; vehicle-frame samples get the vehicle's yaw
+    assert pose.gimbal is not None and pose.gimbal.flags == 64
+    expect = gq if earth else euler_to_quat(0.0, -1.0, 0.2 + 0.5)
+    assert np.allclose(pose.gimbal.q, expect, atol=1e-6)
     assert store.counts["GIMBAL_DEVICE_ATTITUDE_STATUS"] == 50
     # the gimbal stops while the autopilot goes on: the camera's attitude is unknown
     for k in range(50, 100):
         b = 10_000 + 20 * k
-        store.handle(ap(att(b), b * 1e-3 + OFFSET))
+        store.handle(ap(att(b, yaw=0.5), b * 1e-3 + OFFSET))
     assert store.pose_at(11.9 + OFFSET) is None and store.last_reason == "gimbal_stale"
 
 

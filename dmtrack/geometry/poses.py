@@ -28,7 +28,7 @@ import numpy as np
 from dmtrack.geometry.camera import GimbalAttitude, camera_rotation
 from dmtrack.geometry.rotations import quat_slerp, quat_to_matrix
 
-__all__ = ["CameraPose", "interp_quat", "interp_linear", "slerp4", "quat4_to_matrix"]
+__all__ = ["CameraPose", "interp_quat", "interp_linear", "slerp4", "quat4_to_matrix", "quat4_multiply"]
 
 
 @dataclass(frozen=True)
@@ -113,4 +113,16 @@ def quat4_to_matrix(q) -> np.ndarray:
             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
+    )
+
+
+def quat4_multiply(a, b) -> tuple[float, float, float, float]:
+    """Hamilton product a ⊗ b of two (w, x, y, z) quaternions; = rotations.quat_multiply."""
+    aw, ax, ay, az = (float(v) for v in a)
+    bw, bx, by, bz = (float(v) for v in b)
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
