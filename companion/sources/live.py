@@ -1,0 +1,131 @@
+"""`LiveReader`: a capture thread in front of a source, newest frame wins.
+
+The thread calls ``source.read()`` as fast as the source delivers and puts each frame in a
+one-slot buffer; a frame still in the slot when the next one arrives is overwritten and counted
+in ``stats.dropped`` (and ``source.stats.dropped``). The consumer takes the newest frame with
+``get(timeout)``. So a slow consumer never falls behind a live camera, it skips frames instead.
+
+``paced=True`` is for files in live mode: the thread releases frame k at
+``t0 + (time_k - time_1)`` on the monotonic clock, i.e. at the rate the file's stamps say, as a
+camera would. Cameras pace themselves (paced=False).
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Callable
+
+from companion.sources.base import Frame, SourceStats, VideoSource
+
+log = logging.getLogger(__name__)
+
+__all__ = ["LiveReader"]
+
+
+class LiveReader:
+    """Capture thread + 1-slot buffer over a VideoSource (see the module docstring).
+
+    source     the VideoSource (closed by close())
+    paced      release frames at the pace of their time stamps (files in live mode)
+    speed      pacing speed factor (2.0 = twice real time); only with paced
+    monotonic, sleep   injectable clocks for tests
+
+    stats      SourceStats of the reader: frames (taken by get), dropped (overwritten)
+    ended      True once the source has ended and the last frame was taken
+    error      the exception that stopped the capture thread, if any (re-raised by get())
+    """
+
+    def __init__(self, source: VideoSource, paced: bool = False, speed: float = 1.0,
+                 monotonic: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep, start: bool = True) -> None:
+        if speed <= 0:
+            raise ValueError(f"LiveReader: speed must be > 0, got {speed}")
+        self.source = source
+        self.paced = paced
+        self.speed = float(speed)
+        self._monotonic = monotonic
+        self._sleep = sleep
+        self.stats = SourceStats()
+        self.error: BaseException | None = None
+        self._slot: Frame | None = None
+        self._source_done = False
+        self._stop = threading.Event()
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name=f"LiveReader({source!r})", daemon=True)
+        if start:
+            self.start()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    # -- capture thread ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        t0_wall = t0_frame = None
+        try:
+            while not self._stop.is_set():
+                frame = self.source.read()
+                if frame is None:
+                    break
+                if self.paced:
+                    if t0_wall is None:
+                        t0_wall, t0_frame = self._monotonic(), frame.time
+                    due = t0_wall + (frame.time - t0_frame) / self.speed
+                    while not self._stop.is_set():
+                        wait = due - self._monotonic()
+                        if wait <= 0:
+                            break
+                        self._sleep(min(wait, 0.05))
+                with self._cond:
+                    if self._slot is not None:
+                        self.stats.dropped += 1
+                        self.source.stats.dropped += 1
+                    self._slot = frame
+                    self._cond.notify_all()
+        except BaseException as exc:  # reported to the consumer by get()
+            log.exception("LiveReader: the capture thread stopped on an error")
+            self.error = exc
+        finally:
+            with self._cond:
+                self._source_done = True
+                self._cond.notify_all()
+
+    # -- consumer ---------------------------------------------------------------------------------
+    def get(self, timeout: float | None = None) -> Frame | None:
+        """The newest frame not yet taken; waits up to ``timeout`` s (None = until one comes).
+
+        Returns None on timeout or when the source has ended (then ``ended`` is True)."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._slot is not None or self._source_done, timeout):
+                return None
+            frame, self._slot = self._slot, None
+            if frame is None:
+                if self.error is not None:
+                    raise RuntimeError("LiveReader: the capture thread failed") from self.error
+                return None
+            self.stats.frames += 1
+            return frame
+
+    @property
+    def ended(self) -> bool:
+        with self._cond:
+            return self._source_done and self._slot is None
+
+    @property
+    def dropped(self) -> int:
+        return self.stats.dropped
+
+    def close(self) -> None:
+        """Stop the thread (waits for the current read to return) and close the source."""
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+        self.source.close()
+
+    def __enter__(self) -> "LiveReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
