@@ -43,7 +43,7 @@ class Renderer:
 
     texture      GroundTexture (warped once per frame)
     K, width, height   the camera
-    sensor_noise σ in grey levels (0 = off); a pool of 6 pre-drawn noise frames is reused
+    sensor_noise σ in grey levels (0 = off); a pool of 6 pre-drawn noise frames is cycled
     """
 
     def __init__(self, texture: GroundTexture, K: np.ndarray, width: int, height: int, rng: np.random.Generator,
@@ -53,9 +53,12 @@ class Renderer:
         self.Kinv = np.linalg.inv(self.K)
         self.W, self.H = int(width), int(height)
         self.noise_pool = []
+        off = int(math.ceil(3 * sensor_noise))
+        self._noise_offset = (off, off, off, 0)
         if sensor_noise > 0:
             for _ in range(6):
-                self.noise_pool.append(np.round(rng.normal(0, sensor_noise, (self.H, self.W, 3))).astype(np.int16))
+                n = np.clip(np.round(rng.normal(off, sensor_noise, (self.H, self.W, 3))), 0, 2 * off)
+                self.noise_pool.append(n.astype(np.uint8))
         self._rng = rng
 
     # -- ground ---------------------------------------------------------------------------------
@@ -125,24 +128,20 @@ class Renderer:
     # -- post -----------------------------------------------------------------------------------
     @staticmethod
     def motion_blur(img: np.ndarray, motion_px: np.ndarray) -> np.ndarray:
-        """Blur along the image motion during the exposure (line kernel of that length)."""
-        L = float(np.hypot(*motion_px))
-        if L < 1.0:
+        """Blur by the image motion during the exposure: a box of |dx| × |dy| pixels (cv2.blur,
+        O(1) per pixel; a line kernel along the motion would cost ~10× more for little gain)."""
+        kx, ky = int(round(abs(motion_px[0]))), int(round(abs(motion_px[1])))
+        if kx < 2 and ky < 2:
             return img
-        n = int(min(31, math.ceil(L))) | 1
-        k = np.zeros((n, n), np.float32)
-        c = n // 2
-        d = motion_px / L
-        for s in np.linspace(-min(L, n - 1) / 2, min(L, n - 1) / 2, 2 * n):
-            x, y = int(round(c + s * d[0])), int(round(c + s * d[1]))
-            k[y, x] += 1
-        k /= k.sum()
-        return cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE)
+        return cv2.blur(img, (max(1, min(kx, 31)), max(1, min(ky, 31))), borderType=cv2.BORDER_REPLICATE)
 
     def add_noise(self, img: np.ndarray, frame_index: int) -> np.ndarray:
+        """img + n - offset with saturation, n from the pool (uint8, offset = 3σ), two cheap passes."""
         if not self.noise_pool:
             return img
-        return cv2.add(img, self.noise_pool[frame_index % len(self.noise_pool)], dtype=cv2.CV_8U)
+        cv2.add(img, self.noise_pool[frame_index % len(self.noise_pool)], dst=img)
+        cv2.subtract(img, self._noise_offset, dst=img)
+        return img
 
     def render(self, cam_pos, R_ned_cam, corners, colors, frame_index: int = 0, motion_px=None) -> np.ndarray:
         img = self.ground(cam_pos, R_ned_cam)

@@ -1,0 +1,8 @@
+width: 640
+height: 360
+fx: 457.0073621574767
+fy: 457.0073621574767
+cx: 320.0
+cy: 180.0
+mount: {roll: 0.0, pitch: 0.0, yaw: 0.0}
+gimbal: {sysid: 1, compid: 154, flags: 32}
