@@ -1,0 +1,104 @@
+"""The torch network behind a learned motion model: a predictor (lstm | mamba | deform) + MotionGate.
+
+Axis glossary: b batch (tracks), t history steps (T), s = 8 state dimensions; all normalised
+(dmtrack.motion.normalize).
+
+    residual = predictor(X)               X (b, T, 8) -> (b, 8)
+    x_mam    = x_cv + residual            (b, 8)
+    α, σ_mam = MotionGate(x_kal, σ_kal, x_mam)
+    x, σ     = fuse(fusion, ...)          (b, 8) each
+
+One weights file holds one predictor and its gate; the three fusion modes are three ways of reading
+the same network (training supervises x_mam on its own as well, see dmtrack.train.loss).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from dmtrack.motion.deform_mamba import DeformConfig, DeformMamba
+from dmtrack.motion.lstm import LSTMConfig, LSTMPredictor
+from dmtrack.motion.mamba import MambaConfig, MambaPredictor
+from dmtrack.motion.motion_gate import FUSIONS, GateConfig, MotionGate, fuse
+
+PREDICTORS = ("lstm", "mamba", "deform")
+
+
+@dataclass(frozen=True)
+class MotionNetConfig:
+    """Everything that fixes the network's shapes; stored in every weights file."""
+
+    predictor: str = "deform"
+    history_length: int = 8
+    d_model: int = 32  # d'
+    n_layers: int = 3  # Mamba layers (LSTM: lstm_layers)
+    d_state: int = 8  # n
+    expand: int = 1  # e = expand · d'; 1 halves the scan's cost (bench/RESULTS_motion.md)
+    d_conv: int = 4
+    n_keyframes: int = 4  # K
+    offset_hidden: int = 64
+    lstm_layers: int = 2
+    gate_hidden: int = 64
+    sigma_eps: float = 5e-3  # ε of σ_mam, normalised units (= normalize.SIGMA_MIN)
+
+    def __post_init__(self) -> None:
+        if self.predictor not in PREDICTORS:
+            raise ValueError(f"unknown predictor {self.predictor!r}; valid: {', '.join(PREDICTORS)}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MotionNetConfig":
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown MotionNetConfig fields {sorted(unknown)}")
+        return cls(**d)
+
+
+def build_predictor(cfg: MotionNetConfig) -> nn.Module:
+    mamba = MambaConfig(cfg.d_model, cfg.n_layers, cfg.d_state, cfg.expand, cfg.d_conv)
+    if cfg.predictor == "deform":
+        return DeformMamba(mamba, DeformConfig(cfg.history_length, cfg.n_keyframes, cfg.offset_hidden))
+    if cfg.predictor == "mamba":
+        return MambaPredictor(mamba)
+    return LSTMPredictor(LSTMConfig(cfg.d_model, cfg.lstm_layers))
+
+
+class MotionNet(nn.Module):
+    """Predictor + gate. forward -> (x_mam, α, σ_mam), each (b, 8) normalised."""
+
+    def __init__(self, cfg: MotionNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.predictor = build_predictor(cfg)
+        self.gate = MotionGate(GateConfig(cfg.gate_hidden, cfg.sigma_eps))
+
+    def forward(self, history, cv, kalman, kalman_sigma):
+        x_mam = cv + self.predictor(history)  # (b, 8)
+        alpha, sigma_mam = self.gate(kalman, kalman_sigma, x_mam)  # (b, 8) each
+        return x_mam, alpha, sigma_mam
+
+
+class FusedNet(nn.Module):
+    """MotionNet read in one fusion mode: (history, cv, kalman, kalman_sigma) -> (state, sigma).
+
+    This is the graph that runs per frame (eager, traced or exported to ONNX).
+    """
+
+    def __init__(self, net: MotionNet, fusion: str) -> None:
+        super().__init__()
+        if fusion not in FUSIONS:
+            raise ValueError(f"unknown fusion {fusion!r}; valid: {', '.join(FUSIONS)}")
+        self.net = net
+        self.fusion = fusion
+
+    def forward(self, history, cv, kalman, kalman_sigma):
+        x_mam = cv + self.net.predictor(history)  # (b, 8)
+        if self.fusion == "none":
+            return x_mam, kalman_sigma
+        alpha, sigma_mam = self.net.gate(kalman, kalman_sigma, x_mam)
+        return fuse(self.fusion, kalman, kalman_sigma, x_mam, alpha, sigma_mam)
