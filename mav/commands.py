@@ -65,7 +65,7 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from itertools import count
 
 from mav._pymavlink import mavlink
@@ -278,7 +278,6 @@ class _Outcome:
     result: int | None                     # None = deferred (a Select waiting for resolve)
     reason: Reason = Reason.NONE
     event: Event | None = None
-    extra: list = field(default_factory=list)
 
 
 def _finite(name: str, v: float) -> float:
@@ -397,7 +396,7 @@ class CommandHandler:
             return self._select(outcome.event, now)
         if outcome.event is not None:
             self._events.append(outcome.event)
-        return [self._count_ack(cmd, outcome.result, src, outcome.reason)] + outcome.extra
+        return [self._count_ack(cmd, outcome.result, src, outcome.reason)]
 
     def events(self) -> list[Event]:
         """Events since the last call (Select only when there is no resolver), oldest first."""
