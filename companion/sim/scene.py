@@ -112,9 +112,11 @@ def build_layout(
                     lay.roads.append(Road(p0=tuple(p), d=tuple(d), lanes=1, lane_w=3.5))
     area = (n1 - n0) * (e1 - e0)
     # parking lots beside roads (ignored regions)
-    for _ in range(max(1, int(area / 60000))):
-        road = lay.roads[int(rng.integers(len(lay.roads)))]
-        s = rng.uniform(-120, 120)
+    for _ in range(max(2, int(area / 60000))):
+        # beside a road near a random point of the footprint path, so lots are seen
+        q = path_ne[int(rng.integers(len(path_ne)))]
+        road = lay.roads[int(np.argmin([abs((q - np.asarray(r.p0)) @ r.right()) for r in lay.roads]))]
+        s = (q - np.asarray(road.p0)) @ np.asarray(road.d) + rng.uniform(-60, 60)
         side = rng.choice([-1.0, 1.0])
         w, l = rng.uniform(18, 30), rng.uniform(25, 50)
         c = np.asarray(road.p0) + np.asarray(road.d) * s + road.right() * side * (road.half_width + 3 + w / 2)
