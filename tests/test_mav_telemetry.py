@@ -233,3 +233,19 @@ def test_config_validation_names_field():
         TelemetryConfig(autopilot=(1,))
     with pytest.raises(ValueError, match="height_source"):
         TelemetryConfig(height_source="baro")
+
+
+def test_config_from_yaml_validates_fields(tmp_path):
+    from dmtrack.config import ConfigError
+    from mav.telemetry import load_telemetry_config, telemetry_config_from_dict
+
+    p = tmp_path / "mavlink.yaml"
+    p.write_text("telemetry:\n  stale_after_s: 0.8\n  gimbal: [1, 155]\n  time: {source: receive, receive_window: 32}\n")
+    c = load_telemetry_config(p)
+    assert c.stale_after_s == 0.8 and c.gimbal == (1, 155) and c.time.source == "receive" and c.time.receive_window == 32
+    with pytest.raises(ConfigError, match=r"telemetry\.stale_after: unknown key"):
+        telemetry_config_from_dict({"stale_after": 1})
+    with pytest.raises(ConfigError, match=r"x\.yaml: telemetry\.time: TimeSyncConfig\.source"):
+        telemetry_config_from_dict({"time": {"source": "gps"}}, file="x.yaml")
+    with pytest.raises(ConfigError, match=r"x\.yaml: telemetry\.capacity: expected a number"):
+        telemetry_config_from_dict({"capacity": "big"}, file="x.yaml")
