@@ -100,3 +100,27 @@ def test_config_validation():
         ImageMotionConfig(scale=0)
     with pytest.raises(ValueError, match="min_inliers"):
         ImageMotionConfig(min_inliers=0)
+
+
+def test_distorted_camera_gives_h_in_undistorted_pixels():
+    from dmtrack.geometry.camera import CameraModel
+
+    cam = CameraModel(fx=900.0, fy=900.0, cx=640.0, cy=360.0, width=W, height=H_, dist=(-0.2, 0.05, 0.0, 0.0, 0.0))
+    # a scene seen through the lens: undistorted image u0 warped by Ht in undistorted pixels, then distorted
+    f_und = texture(6)
+    Ht = known_H(1.0, 8.0, -5.0, 1.0, 0.0)
+    ys, xs = np.mgrid[0:H_, 0:W].astype(np.float64)
+    und = cam.undistort_pixels(np.column_stack([xs.ravel(), ys.ravel()])).astype(np.float32)
+    mapx, mapy = und[:, 0].reshape(H_, W), und[:, 1].reshape(H_, W)
+    f0 = cv2.remap(f_und, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    f1 = cv2.remap(warp(f_und, Ht), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    est = ImageMotionEstimator(camera=cam)
+    est.update(f0)
+    H = est.update(f1)
+    inner = np.array([[200, 150], [1080, 150], [1080, 570], [200, 570]], float)
+    err = np.linalg.norm(apply_homography(H, inner) - apply_homography(Ht, inner), axis=1).max()
+    assert err < 1.0, err
+    plain = ImageMotionEstimator()
+    plain.update(f0)
+    Hp = plain.update(f1)
+    assert Hp is None or np.linalg.norm(apply_homography(Hp, inner) - apply_homography(Ht, inner), axis=1).max() > err

@@ -180,9 +180,12 @@ class TelemetryMotionSource(CameraMotionSource):
 class ImageMotionSource(CameraMotionSource):
     """H from consecutive gray frames (ImageMotionEstimator)."""
 
-    def __init__(self, config: ImageMotionConfig | None = None, estimator: ImageMotionEstimator | None = None) -> None:
+    def __init__(
+        self, config: ImageMotionConfig | None = None, estimator: ImageMotionEstimator | None = None, camera=None
+    ) -> None:
+        """camera: optional CameraModel; with lens distortion H is in undistorted pixels like telemetry's."""
         super().__init__()
-        self.estimator = estimator if estimator is not None else ImageMotionEstimator(config or ImageMotionConfig())
+        self.estimator = estimator if estimator is not None else ImageMotionEstimator(config or ImageMotionConfig(), camera)
         self._warned = False
 
     def reset(self) -> None:
@@ -270,7 +273,8 @@ def make_cmc_source(
     """Build a CMC source by name ('auto', 'image', 'none', 'telemetry' or a registered one).
 
     telemetry needs ``pose_provider`` and ``camera``; auto uses them when given (else image only);
-    image/auto take ``image_config``. Raises ValueError listing the valid names for an unknown one.
+    image/auto take ``image_config`` (and ``camera``: with lens distortion the image estimate is made
+    in undistorted pixels too). Raises ValueError listing the valid names for an unknown one.
     """
     if name not in _REGISTRY:
         raise ValueError(f"unknown camera-motion source {name!r}; valid: {', '.join(cmc_source_names())}")
@@ -281,12 +285,12 @@ def make_cmc_source(
     if name == "telemetry":
         return tel()
     if name == "image":
-        return ImageMotionSource(image_config)
+        return ImageMotionSource(image_config, camera=camera)
     if name == "none":
         return NoMotionSource()
     if name == "auto":
         t = tel() if (pose_provider is not None and camera is not None) else None
         if t is None:
             log.info("camera motion auto: no telemetry/camera given; image only")
-        return AutoMotionSource(t, ImageMotionSource(image_config))
+        return AutoMotionSource(t, ImageMotionSource(image_config, camera=camera))
     return _REGISTRY[name]()

@@ -6,8 +6,9 @@ Per frame, at a reduced resolution ``s`` (``scale``, default 0.5):
    ``max_corners``, spaced ``min_distance`` px apart;
 2. track them into the current frame with pyramidal Lucas–Kanade (``cv2.calcOpticalFlowPyrLK``);
    keep points whose status is 1, optionally with a forward–backward check (``fb_max_px``);
-3. fit ``H_s`` with RANSAC (``cv2.findHomography``, threshold ``ransac_px`` full-resolution pixels);
-4. back to full resolution: ``H = S⁻¹ H_s S`` with ``S = diag(s, s, 1)``.
+3. scale the matches back to full resolution (``x = x_s / s``) and, when a camera with lens
+   distortion is given, undistort them (the tracker works in undistorted pixels, DESIGN.md §2);
+4. fit ``H`` with RANSAC (``cv2.findHomography``, threshold ``ransac_px`` full-resolution pixels).
 
 Accepted when ≥ ``min_inliers`` inliers and an inlier ratio ≥ ``min_inlier_ratio``; otherwise
 ``None`` (the caller then uses no compensation). Moving objects are the outliers RANSAC removes;
@@ -108,11 +109,13 @@ class ImageMotionEstimator:
     counts : dict              'ok', 'rejected', 'bad_frame', 'first' counts
     """
 
-    def __init__(self, config: ImageMotionConfig = ImageMotionConfig()) -> None:
+    def __init__(self, config: ImageMotionConfig = ImageMotionConfig(), camera=None) -> None:
+        """camera: optional CameraModel; with distortion, H is in undistorted pixels."""
         import cv2
 
         self._cv2 = cv2
         self.config = config
+        self.camera = camera if (camera is not None and getattr(camera, "has_distortion", False)) else None
         self._prev_small: np.ndarray | None = None     # (h_s, w_s) uint8
         self._prev_raw: np.ndarray | None = None       # pushed, not yet reduced
         self._prev_shape: tuple | None = None
@@ -220,19 +223,21 @@ class ImageMotionEstimator:
         if n_tracked < c.min_inliers:
             return self._reject(n_corners, n_tracked, 0, f"only {n_tracked} corners tracked")
         s = c.scale
-        Hs, mask = cv2.findHomography(p0, p1, cv2.RANSAC, c.ransac_px * s)
-        if Hs is None or not np.all(np.isfinite(Hs)):
+        p0 = p0.astype(np.float64) / s                                # (P, 2) full-resolution px
+        p1 = p1.astype(np.float64) / s
+        if self.camera is not None:
+            p0 = self.camera.undistort_pixels(p0)
+            p1 = self.camera.undistort_pixels(p1)
+        H, mask = cv2.findHomography(p0, p1, cv2.RANSAC, c.ransac_px)
+        if H is None or not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-12:
             return self._reject(n_corners, n_tracked, 0, "RANSAC found no homography")
         inl = mask.reshape(-1).astype(bool)
         n_in = int(inl.sum())
         if n_in < c.min_inliers or n_in / n_tracked < c.min_inlier_ratio:
             return self._reject(n_corners, n_tracked, n_in, f"{n_in}/{n_tracked} inliers")
-        S = np.diag([s, s, 1.0])
-        Sinv = np.diag([1.0 / s, 1.0 / s, 1.0])
-        H = Sinv @ Hs @ S                                             # H = S⁻¹ H_s S
         H = H / H[2, 2]
-        q = np.concatenate([p0[inl], np.ones((n_in, 1))], axis=1) @ Hs.T
-        res = (q[:, :2] / q[:, 2:3] - p1[inl]) / s                    # (n_in, 2) full-res px
+        q = np.concatenate([p0[inl], np.ones((n_in, 1))], axis=1) @ H.T
+        res = q[:, :2] / q[:, 2:3] - p1[inl]                          # (n_in, 2) px
         rms = float(np.sqrt(np.mean(np.sum(res * res, axis=1))))
         self.counts["ok"] += 1
         self.last = ImageMotionResult(H, n_corners, n_tracked, n_in, rms, "ok")
