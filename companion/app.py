@@ -1,0 +1,528 @@
+"""The companion: video → detector → tracker → MAVLink, live or as a replay of a recording.
+
+One loop, the same in both modes; only the clock and the sources differ (DESIGN.md §1b):
+
+    replay (--mav x.tlog)   every frame is processed; the run clock is the frame's time stamp;
+                            the tlog's messages (telemetry, the ground station's commands) take
+                            effect when their record time has passed on that clock
+    live (--mav udp:...)    the clock is the wall clock; the newest frame wins (dropped frames are
+                            counted); messages are handled as they arrive
+
+Per frame:
+  1. take the MAVLink messages due (telemetry store, autopilot heartbeat, commands → ACKs)
+  2. camera motion between the previous and this frame's exposure (telemetry, image or none)
+  3. detect (the camera motion is given to the motion detector)
+  4. track: `Tracker.update(detections, frame_time, camera_motion)`
+  5. the selected target: status, geolocation; scheduled reports (heartbeat, 275, 276, track list)
+  6. following (opt-in, behind the safety gate)
+  7. outputs: tracks.txt, annotated video, companion.tlog (everything sent), run summary
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dmtrack import Tracker, load_tracker_config
+from dmtrack.geometry.camera import CameraModel, load_camera_yaml
+from dmtrack.geometry.cmc import make_cmc_source
+from dmtrack.geometry.geodetic import ned_to_geodetic
+from dmtrack.geometry.geolocate import geolocate_box
+from dmtrack.types import Track, TrackState
+
+from companion.follow import GimbalFollowConfig, VehicleFollowConfig, follow_velocity, gimbal_rates
+from companion.selection import TargetSelection, TargetState
+
+log = logging.getLogger(__name__)
+
+FOLLOW_MODES = ("off", "gimbal", "vehicle")
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """Everything a run needs; every field is also a command-line flag (companion/app_cli.py).
+
+    video          video file, camera device or stream URL (None: a recording folder's video.mp4)
+    frame_times    frames.csv (frame,unix_time); default: beside the video, else the video's PTS
+    mav            MAVLink connection (udp:14550, tcp:host:port, /dev/ttyACM0,57600) or a .tlog
+                   to replay
+    camera         camera.yaml (intrinsics, mount, optional latency_s and dist)
+    detector       'motion' | 'onnx:model.onnx' | 'dets:det.txt'
+    tracker_config tracker YAML (default: the built-in defaults = configs/tracker.yaml)
+    out            output folder (tracks.txt, annotated.mp4, companion.tlog, summary.json)
+    cmc            camera-motion source: auto | telemetry | image | none
+    latency        seconds from exposure to frame stamp; None: camera.yaml's latency_s, else 0
+    follow         off | gimbal | vehicle
+    speed          replay pacing (× real time); None = as fast as it runs
+    annotate       write the annotated video
+    max_frames     stop after this many frames (None: the whole source)
+    sysid, compid  the companion's MAVLink ids (the vehicle's sysid, MAV_COMP_ID_CAMERA)
+    autopilot      (sysid, compid) telemetry and heartbeats are taken from
+    gimbal         (sysid, compid) of the gimbal device
+    allowed_senders  sysids whose commands are obeyed (any component)
+    beacon_sysid   sysid of the follow beacon (ArduPilot FOLL_SYSID)
+    signing_key    MAVLink 2 signing key file (32 raw bytes or 64 hex characters); never logged
+    require_signing  drop unsigned commands
+    lost_timeout_s the selection is released after its target has been lost this long
+    status_hz      CAMERA_TRACKING_IMAGE_STATUS rate
+    """
+
+    video: str | None = None
+    frame_times: str | None = None
+    mav: str | None = None
+    camera: str | None = None
+    detector: str = "motion"
+    tracker_config: str | None = None
+    out: str | None = "out"
+    cmc: str = "auto"
+    latency: float | None = None
+    follow: str = "off"
+    speed: float | None = None
+    annotate: bool = True
+    max_frames: int | None = None
+    sysid: int = 1
+    compid: int = 100
+    autopilot: tuple[int, int] = (1, 1)
+    gimbal: tuple[int, int] = (1, 154)
+    allowed_senders: tuple[int, ...] = (255,)
+    beacon_sysid: int = 2
+    signing_key: str | None = None
+    require_signing: bool = False
+    lost_timeout_s: float = 3.0
+    status_hz: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.follow not in FOLLOW_MODES:
+            raise ValueError(f"follow must be one of {', '.join(FOLLOW_MODES)}, got {self.follow!r}")
+        if self.speed is not None and not self.speed > 0:
+            raise ValueError(f"speed must be > 0, got {self.speed!r}")
+        if self.latency is not None and not (math.isfinite(self.latency) and 0 <= self.latency < 1.0):
+            raise ValueError(f"latency must be seconds in [0, 1), got {self.latency!r}")
+
+    @property
+    def replay(self) -> bool:
+        return self.mav is not None and str(self.mav).lower().endswith(".tlog")
+
+
+@dataclass
+class RunStats:
+    """What the run summary reports (summary.json)."""
+
+    frames: int = 0
+    dropped_frames: int = 0
+    detections: int = 0
+    tracks_created: int = 0
+    wall_s: float = 0.0
+    latency_ms: list = field(default_factory=list)   # frame arrival → its reports sent
+    cmc_sources: Counter = field(default_factory=Counter)
+    detector_errors: int = 0
+    follow: Counter = field(default_factory=Counter)
+    selection_events: list = field(default_factory=list)
+    messages_sent: Counter = field(default_factory=Counter)
+    messages_received: int = 0
+
+
+class Companion:
+    """Owns one run: sources, detector, tracker, MAVLink, outputs (see the module docstring)."""
+
+    def __init__(self, config: AppConfig, camera: CameraModel, source, detector, link=None) -> None:
+        from mav.camera_protocol import CameraIdentity, CameraReporter, MessageSchedule, ReportRates
+        from mav.commands import CommandConfig, CommandHandler
+        from mav.follow import FollowConfig, FollowEncoder, SafetyConfig, SafetyGate
+        from mav.telemetry import TelemetryConfig, TelemetryStore
+
+        self.config = config
+        self.camera = camera
+        self.source = source
+        self.detector = detector
+        self.link = link
+        self.latency = self._latency()
+        tracker_cfg = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
+        self.tracker = Tracker(tracker_cfg)
+        self.store = TelemetryStore(TelemetryConfig(autopilot=tuple(config.autopilot), gimbal=tuple(config.gimbal)))
+        self.cmc = make_cmc_source(config.cmc, pose_provider=self.store.pose_at, camera=camera, latency_s=self.latency)
+        self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
+                                       resolution=(camera.width, camera.height))
+        self.reporter = CameraReporter(self.identity)
+        rates = ReportRates(image_status_hz=config.status_hz)
+        self.schedule = MessageSchedule(rates.intervals())
+        self.signing = None
+        if config.signing_key:
+            from mav.signing import Signing, SigningConfig
+
+            self.signing = Signing(SigningConfig(key_path=config.signing_key))
+        self.commands = CommandHandler(
+            CommandConfig(sysid=config.sysid, compid=config.compid,
+                          allowed_senders=tuple((s, None) for s in config.allowed_senders),
+                          require_signed=config.require_signing),
+            schedule=self.schedule, resolver=self._resolve, signing=self.signing,
+        )
+        self.selection = TargetSelection(lost_timeout_s=config.lost_timeout_s)
+        self.follow_encoder = FollowEncoder(FollowConfig(autopilot_sysid=config.autopilot[0],
+                                                         autopilot_compid=config.autopilot[1],
+                                                         beacon_sysid=config.beacon_sysid))
+        self.gate = SafetyGate(SafetyConfig(allowed_modes=None if config.follow == "gimbal" else (4, 23),
+                                            require_armed=config.follow == "vehicle",
+                                            target_lost_timeout_s=1.0))
+        self.stats = RunStats()
+        self._tracks: list[Track] = []
+        self._lost: list[Track] = []
+        self._frame_index = 0
+        self._image_size = (camera.width, camera.height)
+        self._vehicle_hb = None
+        self._last_seen_target: float | None = None
+        self._last_geo: tuple[float, np.ndarray] | None = None
+        self._target_vel = np.full(3, np.nan)
+        self._pending_msg = None
+        self._tlog = None
+        self._tracks_out = None
+        self._video_out = None
+        self._out = Path(config.out) if config.out else None
+
+    # -- setup ------------------------------------------------------------------------------------
+    def _latency(self) -> float:
+        if self.config.latency is not None:
+            return float(self.config.latency)
+        if self.camera.latency_s is not None:
+            return float(self.camera.latency_s)
+        log.warning("capture latency assumed 0 s: give camera.yaml latency_s or --latency "
+                    "(telemetry compensation degrades when the true delay is tens of ms)")
+        return 0.0
+
+    def _open_outputs(self) -> None:
+        from dmtrack.formats.mot import MotResultWriter
+
+        from companion.outputs.tlog import TlogWriter
+
+        if self._out is None:
+            return
+        self._out.mkdir(parents=True, exist_ok=True)
+        self._tlog = TlogWriter(self._out / "companion.tlog")
+        self._tracks_out = MotResultWriter(self._out / "tracks.txt")
+        if self.config.annotate:
+            from companion.outputs.annotate import AnnotatedVideoWriter
+
+            self._video_out = AnnotatedVideoWriter(self._out / "annotated.mp4", fps=_fps(self.source) or 30.0)
+
+    # -- the loop ---------------------------------------------------------------------------------
+    def run(self) -> dict:
+        """Process the whole source (or max_frames); returns the run summary."""
+        self._open_outputs()
+        started = time.perf_counter()
+        wall0 = time.monotonic()
+        first_frame_time = None
+        try:
+            while self.config.max_frames is None or self.stats.frames < self.config.max_frames:
+                frame = self._next_frame()
+                if frame is None:
+                    break
+                arrived = time.perf_counter()
+                if self.config.replay and self.config.speed and first_frame_time is not None:
+                    due = wall0 + (frame.time - first_frame_time) / self.config.speed
+                    time.sleep(max(0.0, due - time.monotonic()))
+                if first_frame_time is None:
+                    first_frame_time = frame.time
+                self.process(frame, now=frame.time if self.config.replay else time.time(), arrived=arrived)
+        finally:
+            self.stats.wall_s = time.perf_counter() - started
+            summary = self.summary()
+            self._close_outputs(summary)
+        return summary
+
+    def _next_frame(self):
+        if hasattr(self.source, "get"):  # LiveReader: newest frame wins
+            while True:
+                frame = self.source.get(timeout=0.1)
+                if frame is not None or getattr(self.source, "ended", False):
+                    return frame
+                self._pump(time.time())  # keep MAVLink served while the camera is silent
+                self._send_due(time.time())
+        return self.source.read()
+
+    def process(self, frame, now: float, arrived: float | None = None) -> list[Track]:
+        """One frame through the whole pipeline (module docstring, steps 1-7)."""
+        arrived = time.perf_counter() if arrived is None else arrived
+        self._pump(now)                                                          # 1
+        if (frame.width, frame.height) != self._image_size:
+            log.warning("frame %d is %dx%d, the camera is %dx%d: skipped", frame.index, frame.width,
+                        frame.height, *self._image_size)
+            self.stats.dropped_frames += 1
+            return self._tracks
+        H, source = self.cmc.motion_for_frame(frame.index, frame.time, frame.gray)  # 2
+        self.stats.cmc_sources[source] += 1
+        dets = self.detector.detect(frame, camera_motion=H)                      # 3
+        self.stats.detections += len(dets)
+        if self.camera.has_distortion and len(dets) and getattr(self.detector, "pixels", "image") == "image":
+            dets = _undistort(dets, self.camera)  # tracking and geometry work in undistorted pixels
+        self._tracks = self.tracker.update(dets, frame_time=frame.time, camera_motion=H)  # 4
+        self._lost = self.tracker.lost_tracks()
+        self._frame_index = frame.index
+        status = self.selection.status(self._tracks, self._lost, now)            # 5
+        report, fix = self._report(status, frame.time)
+        self._send_due(now, report)
+        self._follow(status, fix, now)                                           # 6
+        self._write_outputs(frame, status)                                       # 7
+        self.stats.frames += 1
+        self.stats.latency_ms.append(1000 * (time.perf_counter() - arrived))
+        return self._tracks
+
+    # -- MAVLink in -------------------------------------------------------------------------------
+    def _pump(self, now: float) -> None:
+        """Handle the messages due by `now`: all available (live) or those recorded up to now (replay)."""
+        if self.link is None:
+            return
+        if self.signing is not None and self.link.mav is not None:
+            self.signing.ensure(self.link.mav)
+        while True:
+            msg = self._pending_msg or self.link.recv(0.0)
+            self._pending_msg = None
+            if msg is None:
+                break
+            if self.config.replay and getattr(msg, "_timestamp", now) > now:
+                self._pending_msg = msg  # recorded after this frame: keep it for a later one
+                break
+            self._on_message(msg, now)
+        for ack in self.commands.tick(now):
+            self._send(ack, now)
+
+    def _on_message(self, msg, now: float) -> None:
+        self.stats.messages_received += 1
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            return
+        self.store.handle(msg)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if mtype == "HEARTBEAT" and src == tuple(self.config.autopilot):
+            from mav.follow import VehicleHeartbeat
+
+            self._vehicle_hb = VehicleHeartbeat.from_msg(msg, now)
+        elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            for out in self.commands.handle(msg, now):
+                self._send(out, now)
+            for event in self.commands.events():
+                self._on_event(event, now)
+
+    def _on_event(self, event, now: float) -> None:
+        from mav.commands import Stop
+
+        if isinstance(event, Stop):
+            self.selection.release("stopped by the operator")
+            self.stats.selection_events.append({"time": now, "frame": self._frame_index, "event": "stop"})
+
+    def _resolve(self, select):
+        """CommandHandler resolver: a selection against the tracks of the latest frame."""
+        from mav.commands import Reason, Resolution
+
+        if self._frame_index == 0:
+            return Resolution.FAILED, Reason.NOT_READY
+        tracks = self._tracks + self._lost
+        w, h = self._image_size
+        if select.kind == "point":
+            chosen = self.selection.select_point(tracks, select.x, select.y, select.radius, w, h)
+        elif select.kind == "rect":
+            chosen = self.selection.select_rect(tracks, select.x1, select.y1, select.x2, select.y2, w, h)
+        else:
+            chosen = self.selection.select_id(tracks, int(select.track_id))
+        self.stats.selection_events.append({"frame": self._frame_index, "event": select.kind,
+                                            "selected": chosen})
+        if chosen is None:
+            return Resolution.NOTHING_THERE, Reason.NOTHING_THERE
+        log.info("frame %d: target %d selected by %s", self._frame_index, chosen, select.kind)
+        return Resolution.SELECTED
+
+    # -- MAVLink out ------------------------------------------------------------------------------
+    def _report(self, status, frame_time: float):
+        """TargetReport (with its geolocation) for the selected target, and the ground fix."""
+        from mav.camera_protocol import GeoFix, TargetReport
+
+        if status.state == TargetState.IDLE:
+            return None, None
+        t = status.track
+        if status.state == TargetState.TRACKING:
+            self._last_seen_target = frame_time
+        fix, geo = self._geolocate(t, frame_time), None
+        if fix is not None and self.store.home is not None:
+            lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
+            geo = GeoFix(float(lat), float(lon), float(alt), h_acc_m=fix.h_accuracy,
+                         vel_ned=tuple(float(v) for v in self._target_vel), dist_m=fix.slant_range)
+        xyxy = _distort_box(t.xyxy, self.camera)
+        report = TargetReport(t.track_id, tuple(float(v) for v in xyxy), self._image_size,
+                              state=status.state.value, geo=geo)
+        return report, fix
+
+    def _geolocate(self, track: Track, frame_time: float):
+        pose = self.store.pose_at(frame_time - self.latency)
+        if pose is None or pose.position_ned is None or not pose.height_agl:
+            return None
+        position = self._global_position(pose)
+        fix = geolocate_box(self.camera, track.xyxy, position, pose.camera_rotation(self.camera), pose.height_agl,
+                            pixel_sigma=float(max(np.mean(track.sigma), 1.0)))
+        if fix is not None:  # target velocity: smoothed finite difference of the fixes
+            if self._last_geo is not None and frame_time > self._last_geo[0]:
+                v = (fix.position_ned - self._last_geo[1]) / (frame_time - self._last_geo[0])
+                self._target_vel = v if not np.all(np.isfinite(self._target_vel)) else 0.8 * self._target_vel + 0.2 * v
+            self._last_geo = (frame_time, fix.position_ned)
+        return fix
+
+    def _global_position(self, pose) -> np.ndarray:
+        """The vehicle position in NED around the store's home (the first global fix)."""
+        if pose.position_frame == "global":
+            return np.asarray(pose.position_ned, float)
+        offset = self.store.local_to_global_offset(pose.unix_time) if hasattr(self.store, "local_to_global_offset") else None
+        return np.asarray(pose.position_ned, float) + (0 if offset is None else offset)
+
+    def _send_due(self, now: float, report=None) -> None:
+        from mav.camera_protocol import TrackEntry
+
+        due = self.schedule.due(now)
+        if not due:
+            return
+        sel = self.selection.selected_id
+        entries = [TrackEntry(t.track_id, tuple(float(v) for v in _distort_box(t.xyxy, self.camera)), t.score,
+                              "tracking" if t.state == TrackState.TRACKED else "coasting", t.track_id == sel)
+                   for t in self._tracks + self._lost]
+        msgs = self.reporter.messages_for(due, report=report, tracks=entries, frame=self._frame_index,
+                                          time_usec=int(now * 1e6), time_boot_ms=int(now * 1000) & 0xFFFFFFFF)
+        for m in msgs:
+            self._send(m, now)
+
+    def _send(self, msg, now: float, as_ids: tuple[int, int] | None = None) -> None:
+        """Send on the link (live) and record in companion.tlog, stamped with the run clock."""
+        from mav.camera_protocol import pack
+        from mav.follow import send_as
+
+        sent = False
+        if self.link is not None and not self.config.replay:
+            sent = send_as(self.link, msg, *as_ids) if as_ids else self.link.send(msg)
+        if self._tlog is not None:
+            buf = msg.get_msgbuf() if sent else pack(msg, self._encoder(as_ids))
+            self._tlog.write(now, buf)
+        self.stats.messages_sent[msg.get_type()] += 1
+
+    def _encoder(self, as_ids):
+        if as_ids:
+            return self.follow_encoder.beacon_mav
+        return self.reporter.mav
+
+    # -- following --------------------------------------------------------------------------------
+    def _follow(self, status, fix, now: float) -> None:
+        from mav.follow import FollowBeacon, GateInputs, GimbalRateCommand, VelocitySetpoint
+
+        if self.config.follow == "off":
+            return
+        last_att = self.store.attitude.last_time  # newest vehicle attitude (UNIX s, the run clock's base)
+        link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
+        seen = self._last_seen_target if status.state != TargetState.IDLE else None
+        decision = self.gate.check(GateInputs(self.config.follow != "off", link_ok, self._vehicle_hb,
+                                              last_att, seen), now)
+        self.stats.follow[decision.reason.name] += 1
+        if not decision.allowed:
+            return
+        t = status.track
+        if self.config.follow == "gimbal":
+            centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
+            c = self.camera
+            pitch_rate, yaw_rate = gimbal_rates(centre, c.fx, c.fy, c.cx, c.cy, GimbalFollowConfig())
+            self._send(self.follow_encoder.gimbal(GimbalRateCommand(pitch_rate, yaw_rate)), now)
+        elif fix is not None and self.store.home is not None:
+            pose = self.store.pose_at(now - self.latency)
+            lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
+            vel = tuple(float(v) if np.isfinite(v) else math.nan for v in self._target_vel)
+            boot_ms = int(now * 1000) & 0xFFFFFFFF
+            beacon = FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel, time_boot_ms=boot_ms)
+            self._send(self.follow_encoder.follow_target(beacon), now,
+                       as_ids=(self.config.beacon_sysid, self.follow_encoder.config.beacon_compid))
+            if pose is not None and pose.position_ned is not None and np.all(np.isfinite(self._target_vel)):
+                v = follow_velocity(fix.position_ned, self._target_vel, self._global_position(pose), VehicleFollowConfig())
+                self._send(self.follow_encoder.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms)), now)
+
+    # -- outputs ----------------------------------------------------------------------------------
+    def _write_outputs(self, frame, status) -> None:
+        if self._tracks_out is not None:
+            self._tracks_out.write_frame(frame.index, [_distorted(t, self.camera) for t in self._tracks])
+        if self._video_out is not None:
+            text = f"frame {frame.index}  tracks {len(self._tracks)}  target: {status.state.value}"
+            if status.track is not None:
+                text += f" #{status.track.track_id}"
+            self._video_out.write(frame.image, [_distorted(t, self.camera) for t in self._tracks],
+                                  [_distorted(t, self.camera) for t in self._lost], self.selection.selected_id, text)
+
+    def summary(self) -> dict:
+        lat = np.array(self.stats.latency_ms) if self.stats.latency_ms else np.zeros(1)
+        s = self.stats
+        source_stats = getattr(self.source, "stats", None)
+        dropped = s.dropped_frames + (getattr(source_stats, "dropped", 0) or 0)
+        return {
+            "mode": "replay" if self.config.replay else "live",
+            "frames": s.frames,
+            "dropped_frames": int(dropped),
+            "corrupt_frames": int(getattr(source_stats, "corrupt", 0) or 0),
+            "fps": s.frames / s.wall_s if s.wall_s > 0 else 0.0,
+            "latency_ms": {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
+                           "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
+            "detections": s.detections,
+            "tracks_created": self.tracker.tracks_created,
+            "dropped_detections": self.tracker.dropped_detections,
+            "capture_latency_s": self.latency,
+            "cmc_sources": dict(s.cmc_sources),
+            "detector_errors": int(getattr(self.detector, "errors", 0) or 0),
+            "commands": self.commands.summary(),
+            "selection_events": s.selection_events,
+            "follow": dict(s.follow),
+            "messages_sent": dict(s.messages_sent),
+            "messages_received": s.messages_received,
+            "telemetry": self.store.summary(),
+            "link": dict(getattr(self.link, "stats", {}) or {}),
+        }
+
+    def _close_outputs(self, summary: dict) -> None:
+        for out in (self._tracks_out, self._video_out, self._tlog):
+            if out is not None:
+                try:
+                    out.close()
+                except Exception:  # noqa: BLE001 - a failing writer must not hide the others' data
+                    log.exception("closing an output failed")
+        if self._out is not None:
+            (self._out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+
+
+def _fps(source) -> float:
+    return float(getattr(getattr(source, "source", source), "fps", 0.0) or 0.0)
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _undistort(dets, camera: CameraModel):
+    from dmtrack.types import Detections
+
+    corners = dets.xyxy.reshape(-1, 2)
+    und = camera.undistort_pixels(corners).reshape(-1, 4)
+    return Detections(und, dets.scores, dets.classes)
+
+
+def _distort_box(xyxy: np.ndarray, camera: CameraModel) -> np.ndarray:
+    if not camera.has_distortion:
+        return np.asarray(xyxy, float)
+    return camera.distort_pixels(np.asarray(xyxy, float).reshape(2, 2)).reshape(4)
+
+
+def _distorted(track: Track, camera: CameraModel) -> Track:
+    if not camera.has_distortion:
+        return track
+    from dataclasses import replace
+
+    return replace(track, xyxy=_distort_box(track.xyxy, camera))
