@@ -122,6 +122,33 @@ def main(argv=None) -> int:
         real = load_tlog_store(args.tlog)
         rr = real.time_range()
         bench_telemetry(real, rr[0] + 20, rr[0] + 90, max(args.frames, 1000), "SITL tlog")
+    try:  # a gimbal camera (vehicle-frame gimbal samples) from the recording generator, when present
+        import csv
+        import logging
+        import tempfile
+
+        from companion.sim import generate, get_preset
+        from dmtrack.geometry.camera import load_camera_yaml
+        from mav.logs import load_tlog_store
+
+        logging.disable(logging.WARNING)
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg = get_preset("aggressive_gimbal", seed=1, frames=600, width=1280, height=720, video=False).noise_off()
+            rec = generate(cfg, Path(tmp) / "rec")
+            gs = load_tlog_store(rec.tlog, TelemetryConfig(gimbal=(1, 154)))
+            cam = load_camera_yaml(rec.camera_yaml)
+            with open(rec.frames_csv) as f:
+                stamps = [float(r["unix_time"]) for r in csv.DictReader(f)]
+        logging.disable(logging.NOTSET)
+        src = make_cmc_source("telemetry", pose_provider=gs, camera=cam, latency_s=cfg.capture_delay_s)
+        t = time.perf_counter()
+        for k, ft in enumerate(stamps):
+            src.motion_for_frame(k, ft)
+        gms = (time.perf_counter() - t) * 1e3 / len(stamps)
+        print(f"telemetry CMC (sim aggressive_gimbal, flag 32): {gms:.3f} ms/frame over {len(stamps)} frames; sources {dict(src.counts)}")
+        tel = max(tel, gms)
+    except ImportError:
+        print("telemetry CMC (gimbal): skipped, companion.sim not available")
     img = bench_image(args.frames)
     ok = tel <= 0.3 and img <= 25.0
     print(f"targets: telemetry <= 0.3 ms ({'ok' if tel <= 0.3 else 'MISSED'}), image <= 25 ms ({'ok' if img <= 25 else 'MISSED'})")

@@ -263,6 +263,7 @@ class TelemetryStore:
         self._last_att_recv: float | None = None
         self._pending: list = []
         self._other_sources: set = set()
+        self._gimbal_earth: dict = {}   # sample time -> earth-frame q of a vehicle-frame gimbal sample (memo)
         self._unknown_logged: set = set()
 
     # -- logging helpers ----------------------------------------------------------------------------
@@ -555,15 +556,25 @@ class TelemetryStore:
         if idx is None:
             return None
         earth = []
+        last_att = self.attitude.last_time()
         for j in idx:
             qg = vals[j, :4]
             if _gimbal_frame_flags(int(vals[j, 4])) == 32:
-                qv = self._interp_attitude(float(times[j]))[0]
+                tj = float(times[j])
+                cached = self._gimbal_earth.get(tj)
+                if cached is not None:
+                    earth.append(cached)
+                    continue
+                qv = self._interp_attitude(tj)[0]
                 if qv is None:
                     qv = q_vehicle
                 w, x, y, z = (float(a) for a in qv)
                 half = 0.5 * math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
                 qg = quat4_multiply((math.cos(half), 0.0, 0.0, math.sin(half)), qg)
+                if last_att is not None and tj <= last_att:   # final: the vehicle yaw at tj is interpolated
+                    if len(self._gimbal_earth) >= 16:
+                        self._gimbal_earth.pop(next(iter(self._gimbal_earth)))
+                    self._gimbal_earth[tj] = qg
             earth.append(qg)
         if len(earth) == 1:
             qe = earth[0]

@@ -153,3 +153,13 @@ def test_scalar_quaternion_helpers_equal_array_versions():
 
     R, t, n, d = relative_motion(p1, p2, CAM)
     assert np.allclose(TelemetryHomography(CAM)(p1, p2), plane_homography(CAM.K, R, t, n, d), atol=1e-12)
+
+
+@pytest.mark.parametrize("flags", [64, 32, None])
+def test_cached_camera_rotation_equals_camera_module(flags):
+    from dmtrack.geometry.homography import TelemetryHomography
+
+    g = None if flags is None else GimbalAttitude(tuple(euler_to_quat(0.1, -0.9, 0.4)), flags)
+    pose = CameraPose(0.0, euler_to_matrix(0.05, -0.1, 2.0), gimbal=g)
+    for cam in (CAM, FWD.with_mount(roll=3, pitch=-20, yaw=5)):
+        assert np.allclose(TelemetryHomography(cam).camera_rotation(pose), cam.camera_rotation(pose.R_ned_body, g), atol=1e-12)

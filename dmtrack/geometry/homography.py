@@ -23,9 +23,12 @@ is scaled so that ``H[2, 2] = 1``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from dmtrack.geometry.camera import camera_rotation
+from dmtrack.geometry.camera import C0, camera_rotation
+from dmtrack.geometry.poses import quat4_to_matrix
 
 __all__ = [
     "TelemetryHomography",
@@ -121,7 +124,18 @@ class TelemetryHomography:
         for p, R in self._memo:
             if p is pose:
                 return R
-        R = camera_rotation(pose.R_ned_body, self.R_body_cam, pose.gimbal)
+        g = pose.gimbal
+        if g is None:
+            R = camera_rotation(pose.R_ned_body, self.R_body_cam, None)
+        else:
+            # camera.camera_rotation's gimbal rule with the scalar quaternion → matrix (≈ 10× faster
+            # for one quaternion; tested equal): earth frame R(q) C0, vehicle frame Rz(ψ) R(q) C0
+            R = quat4_to_matrix(g.q) @ C0
+            if not g.earth_frame:
+                Rb = pose.R_ned_body
+                psi = math.atan2(Rb[1, 0], Rb[0, 0])
+                c, s_ = math.cos(psi), math.sin(psi)
+                R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ R
         self._memo = (self._memo + [(pose, R)])[-2:]
         return R
 
