@@ -10,10 +10,10 @@ For a gt box of size s = sqrt(w h) (clipped, pixels), occlusion o and truncation
 * score: z = 2.5 · logit(p) + N(0, 0.8) shifted so that a share ``low_score_share`` of the true
   detections falls below 0.5 (small and occluded objects first), score = sigmoid(z) in
   [0.05, 0.99] — ByteTrack's second, low-score stage then has work to do;
-* false positives: Poisson(fp_per_frame) per frame; two thirds last one frame (random place,
-  log-normal size around 14 px, score ~ Beta(1.5, 6)), one third are "ghosts" persisting 5–30
-  frames near a fixed image position (score ~ Beta(2.5, 4)); occasional duplicate half-boxes on
-  large objects.
+* false positives, fp_per_frame rows per frame on average: two thirds last one frame (random
+  place, log-normal size around 14 px, score ~ Beta(1.5, 6)), one third come from "ghosts" that
+  persist 5–30 frames near a fixed image position (score ~ Beta(2.5, 4)); plus occasional
+  duplicate half-boxes on large objects.
 """
 from __future__ import annotations
 
@@ -24,6 +24,17 @@ import numpy as np
 from companion.sim.config import DetectorNoise
 
 __all__ = ["simulate_detections"]
+
+
+GHOST_MIN, GHOST_MAX = 5, 30
+GHOST_MEAN_FRAMES = (GHOST_MIN + GHOST_MAX) / 2
+
+
+def _fp_size(rng: np.random.Generator) -> tuple[float, float]:
+    """Clutter box (w, h): log-normal size around 14 px, log-normal aspect ratio."""
+    size = float(np.exp(rng.normal(math.log(14.0), 0.5)))
+    ar = float(np.exp(rng.normal(0, 0.4)))
+    return size * math.sqrt(ar), size / math.sqrt(ar)
 
 
 def _sigmoid(x):
@@ -102,15 +113,17 @@ def simulate_detections(frames: list, ids_of: list, spec: DetectorNoise, width: 
             cx, cy, ww, hh = g[0] + rng.normal(0, 1.0), g[1] + rng.normal(0, 1.0), g[2], g[3]
             rows.append([f + 1, cx - ww / 2, cy - hh / 2, ww, hh, float(np.clip(g[5] + rng.normal(0, 0.05), 0.05, 0.95)), 0])
             n_fp += 1
-        for _ in range(rng.poisson(spec.fp_per_frame)):
-            size = float(np.exp(rng.normal(math.log(14.0), 0.5)))
-            ar = float(np.exp(rng.normal(0, 0.4)))
-            ww, hh = size * math.sqrt(ar), size / math.sqrt(ar)
+        # one-frame clutter: Poisson(2/3 λ) per frame
+        for _ in range(rng.poisson(spec.fp_per_frame * 2 / 3)):
+            ww, hh = _fp_size(rng)
             cx, cy = rng.uniform(0, width), rng.uniform(0, height)
-            if rng.random() < 1 / 3:
-                ghosts.append([cx, cy, ww, hh, int(rng.integers(5, 31)), float(rng.beta(2.5, 4))])
             rows.append([f + 1, cx - ww / 2, cy - hh / 2, ww, hh, float(rng.beta(1.5, 6)), 0])
             n_fp += 1
+        # ghosts: births at λ/3 / mean length so they add ≈ λ/3 rows per frame
+        for _ in range(rng.poisson(spec.fp_per_frame / 3 / GHOST_MEAN_FRAMES)):
+            ww, hh = _fp_size(rng)
+            ghosts.append([rng.uniform(0, width), rng.uniform(0, height), ww, hh,
+                           int(rng.integers(GHOST_MIN, GHOST_MAX + 1)), float(rng.beta(2.5, 4))])
     arr = np.asarray(rows, float).reshape(-1, 7)
     # clip to the image
     x0 = np.clip(arr[:, 1], 0, width)
