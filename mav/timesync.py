@@ -13,9 +13,10 @@ to UNIX seconds with an offset ``o`` so that ``t_unix = t_boot + o``, estimated 
                  ``o_i = ts1 + ρ/2 − tc1``; the sample with the smallest ρ is used.
 ``receive``      Any message's receive time: ``r_i = t_recv − t_boot = o + delay_i`` with
                  ``delay_i ≥ 0``, so ``o ≈ min(r_i)`` over the last ``receive_window`` samples (the
-                 least-delayed packet). Autopilot TIMESYNC requests (``tc1 = 0``) are not
-                 used: their ``ts1`` is not the ``time_boot_ms`` clock everywhere (ArduPilot SITL:
-                 ~1.4 s behind).
+                 least-delayed packet). Autopilot TIMESYNC requests (``tc1 = 0``, ``ts1`` its
+                 boot ns) carry the same one-way information as any timed message and
+                 are not used (nor for reboot detection: their clock is not specified to be
+                 ``time_boot_ms``'s); answer them with :func:`timesync_reply`.
 
 ``auto`` (default) prefers system_time, then timesync, then receive. The receive clock (this
 computer, or the tlog's record stamps) and the autopilot's UNIX clock need not agree (ArduPilot
@@ -46,7 +47,7 @@ from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TimeSyncConfig", "AutopilotClock", "SOURCES"]
+__all__ = ["TimeSyncConfig", "AutopilotClock", "SOURCES", "timesync_request", "timesync_reply"]
 
 SOURCES = ("auto", "system_time", "timesync", "receive")
 
@@ -181,8 +182,8 @@ class AutopilotClock:
     def add_timesync(self, tc1: int, ts1: int, recv_unix: float) -> str:
         """TIMESYNC (ns fields). tc1 ≠ 0: reply to our request (ts1 our UNIX ns at sending, tc1
         the autopilot's boot ns) -> round-trip sample. tc1 = 0 is the autopilot's own request: its
-        ts1 is not the time_boot_ms clock on every autopilot (ArduPilot's lags it by ~1 s), so it
-        is not used ('request'). Returns a status."""
+        ts1 adds nothing to the receive estimator and its clock is not specified to be
+        time_boot_ms's, so it is not used ('request'). Returns a status."""
         if tc1 == 0:
             return "request"
         sent = ts1 * 1e-9
@@ -260,3 +261,22 @@ class AutopilotClock:
     def to_unix(self, boot_s: float) -> float | None:
         """UNIX seconds of a boot time in the current epoch, or None without a mapping."""
         return None if self._offset is None else boot_s + self._offset
+
+
+def timesync_request(now_unix: float) -> dict:
+    """Fields of a TIMESYNC request from us: ``link.mav.timesync_send(**timesync_request(time.time()))``.
+
+    tc1 = 0, ts1 = our UNIX time in ns; the autopilot's reply (tc1 = its boot ns, ts1 echoed) feeds
+    the round-trip estimator (``AutopilotClock.add_timesync``, via ``TelemetryStore.handle``).
+    """
+    return {"tc1": 0, "ts1": int(round(now_unix * 1e9))}
+
+
+def timesync_reply(tc1: int, ts1: int, now_unix: float) -> dict | None:
+    """Fields of our answer to a peer's TIMESYNC request (tc1 = 0), or None for a reply.
+
+    tc1 = our UNIX time in ns at reception, ts1 = the request's ts1 (echoed).
+    """
+    if tc1 != 0:
+        return None
+    return {"tc1": int(round(now_unix * 1e9)), "ts1": int(ts1)}

@@ -96,3 +96,18 @@ def test_config_validation_names_field():
         TimeSyncConfig(source="gps")
     with pytest.raises(ValueError, match="receive_window"):
         TimeSyncConfig(receive_window=0)
+
+
+def test_timesync_request_reply_fields_round_trip_through_the_clock():
+    from mav.timesync import timesync_reply, timesync_request
+
+    req = timesync_request(1.7e9 + 5.0)
+    assert req == {"tc1": 0, "ts1": int(round((1.7e9 + 5.0) * 1e9))}
+    assert timesync_reply(5, 6, 1.0) is None
+    # the autopilot answers with its boot time at reception (0.01 s up), we receive 0.01 s later
+    boot_at_rx = 1.7e9 + 5.01 - OFFSET
+    clk = AutopilotClock(TimeSyncConfig(source="timesync"))
+    clk.add_timesync(int(round(boot_at_rx * 1e9)), req["ts1"], 1.7e9 + 5.02)
+    assert abs(clk.offset - OFFSET) < 1e-6
+    rep = timesync_reply(0, 123456, 2.0)
+    assert rep == {"tc1": 2_000_000_000, "ts1": 123456}
