@@ -1,0 +1,243 @@
+"""Detector settings: frozen dataclasses, validated on load (`configs/detector.yaml`).
+
+The YAML has one section per detector (``motion:``, ``onnx:``, ``dets:``); every field is optional
+(defaults below). Unknown keys, wrong types and out-of-range values raise
+:class:`dmtrack.config.ConfigError` naming the file and the field (e.g. ``onnx.input_size``).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from dmtrack.config import ConfigError
+
+__all__ = ["MotionConfig", "OnnxConfig", "DetsConfig", "DetectorConfig", "load_detector_config",
+           "DEFAULT_CONFIG_PATH", "detector_config_from_dict"]
+
+#: the repository's configs/detector.yaml (may be absent in an installed package)
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "detector.yaml"
+
+
+def _f(default, lo=None, hi=None, choices=None, odd=False):
+    """A dataclass field with validation metadata: [lo, hi] range, allowed choices, odd ints."""
+    kw = {"default_factory": (lambda d=default: type(d)(d))} if isinstance(default, (list, dict, tuple)) \
+        else {"default": default}
+    return field(metadata={"lo": lo, "hi": hi, "choices": choices, "odd": odd}, **kw)
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Weight-free motion detector (companion.detectors.motion). Pixels are full-resolution.
+
+    scale           work at this fraction of the image size (0.5 = half; lower is faster and
+                    misses smaller objects)
+    frames          2 = |I_t - W I_t-1|; 3 = three-frame difference (the minimum of the
+                    differences to t-1 and t-2), which removes the "ghost" left at the old
+                    position and puts the box on the object's current position
+    blur_ksize      Gaussian blur kernel (odd, 1 = none) against sensor noise and warp aliasing
+    k_mad           threshold = max(min_threshold, k_mad * 1.4826 * median|d|): adaptive to the
+                    noise (robust sigma of the difference image); higher = fewer false blobs
+    min_threshold   grey-level floor of the threshold
+    morph_open      opening kernel (px at work scale, 0 = none): removes speckle
+    morph_close     closing kernel (px at work scale, 0 = none): joins fragments of one object
+    min_area        smallest blob area (full-res px²)
+    max_area_frac   largest blob area as a fraction of the image (larger = a bad warp, dropped)
+    border_margin   px ignored along the image border and the warped-in edges
+    score_contrast  score = (1 - exp(-c / score_contrast)) * (1 - exp(-area / score_area)),
+    score_area      c = mean difference in the blob / threshold, area in full-res px²
+    min_score       blobs scoring below are dropped
+    max_detections  keep the best this many per frame
+    class_id        class reported for every detection
+    """
+
+    scale: float = _f(0.5, 0.05, 1.0)
+    frames: int = _f(3, choices=(2, 3))
+    blur_ksize: int = _f(5, 1, 31, odd=True)
+    k_mad: float = _f(5.0, 0.0, 100.0)
+    min_threshold: float = _f(12.0, 0.0, 255.0)
+    morph_open: int = _f(3, 0, 31)
+    morph_close: int = _f(7, 0, 63)
+    min_area: float = _f(24.0, 0.0, None)
+    max_area_frac: float = _f(0.05, 0.0, 1.0)
+    border_margin: int = _f(8, 0, 500)
+    score_contrast: float = _f(1.5, 1e-6, None)
+    score_area: float = _f(64.0, 1e-6, None)
+    min_score: float = _f(0.05, 0.0, 1.0)
+    max_detections: int = _f(200, 1, None)
+    class_id: int = _f(0, 0, None)
+
+    def __post_init__(self) -> None:
+        _validate_instance(self, "MotionConfig", "motion")
+
+
+@dataclass(frozen=True)
+class OnnxConfig:
+    """YOLOX-style ONNX detector (companion.detectors.onnx); output 1 x N x (5 + C).
+
+    input_size      [height, width] of the network input (letterbox target)
+    decoded         True: rows are [cx, cy, w, h, obj, cls...] in input pixels (YOLOX exported
+                    with decode_in_inference); False: raw [dx, dy, log w, log h, obj, cls...] per
+                    grid cell, decoded here over `strides` (obj and cls are already sigmoids)
+    strides         grid strides of the raw output, in row order (YOLOX: 8, 16, 32)
+    score_thresh    keep rows with obj * max(cls) >= this
+    nms_thresh      IoU above which the lower-scoring box of one class is suppressed
+    class_agnostic  NMS across classes instead of class-wise
+    class_map       {model class index: name}; classes not in the map are dropped (empty: keep all)
+    channel_order   "bgr" (YOLOX) or "rgb"
+    pixel_scale     input = pixels * pixel_scale (YOLOX: 1.0, i.e. 0..255; 1/255 for others)
+    pad_value       letterbox fill grey level (YOLOX: 114)
+    pad_center      centre the letterboxed image (False: top-left, as YOLOX)
+    max_detections  keep the best this many per frame after NMS
+    threads         onnxruntime intra-op threads (0 = its default)
+    """
+
+    input_size: tuple = _f((640, 640))
+    decoded: bool = _f(False)
+    strides: tuple = _f((8, 16, 32))
+    score_thresh: float = _f(0.3, 0.0, 1.0)
+    nms_thresh: float = _f(0.45, 0.0, 1.0)
+    class_agnostic: bool = _f(False)
+    class_map: dict = _f({})
+    channel_order: str = _f("bgr", choices=("bgr", "rgb"))
+    pixel_scale: float = _f(1.0, 0.0, None)
+    pad_value: int = _f(114, 0, 255)
+    pad_center: bool = _f(False)
+    max_detections: int = _f(300, 1, None)
+    threads: int = _f(2, 0, 256)
+
+    def __post_init__(self) -> None:
+        _validate_instance(self, "OnnxConfig", "onnx")
+
+
+@dataclass(frozen=True)
+class DetsConfig:
+    """Replay of saved MOT detections (companion.detectors.replay).
+
+    min_score   drop saved detections scoring below this
+    """
+
+    min_score: float = _f(0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        _validate_instance(self, "DetsConfig", "dets")
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """All detector sections of configs/detector.yaml."""
+
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    onnx: OnnxConfig = field(default_factory=OnnxConfig)
+    dets: DetsConfig = field(default_factory=DetsConfig)
+
+    def replace(self, **changes: Any) -> "DetectorConfig":
+        return dataclasses.replace(self, **changes)
+
+
+_SECTIONS = {"motion": MotionConfig, "onnx": OnnxConfig, "dets": DetsConfig}
+_TYPES = {"float": (int, float), "int": (int,), "bool": (bool,), "str": (str,), "list": (list, tuple), "tuple": (list, tuple),
+          "dict": (dict,)}
+
+
+def _check(source: str, name: str, value: Any, f) -> Any:
+    """Validate one field value against its type and metadata; returns the normalised value."""
+    where = f"{source}: field '{name}'"
+    expected = _TYPES[f.type]
+    if (isinstance(value, bool) and f.type != "bool") or not isinstance(value, expected):
+        raise ConfigError(f"{where} must be {f.type}, got {value!r}")
+    meta = f.metadata
+    if f.type == "float":
+        value = float(value)
+    if meta.get("choices") is not None and value not in meta["choices"]:
+        raise ConfigError(f"{where} must be one of {', '.join(map(str, meta['choices']))}; got {value!r}")
+    if f.type in ("int", "float"):
+        if meta.get("lo") is not None and value < meta["lo"]:
+            raise ConfigError(f"{where} must be >= {meta['lo']}, got {value!r}")
+        if meta.get("hi") is not None and value > meta["hi"]:
+            raise ConfigError(f"{where} must be <= {meta['hi']}, got {value!r}")
+        if meta.get("odd") and value % 2 == 0:
+            raise ConfigError(f"{where} must be odd, got {value!r}")
+    return value
+
+
+def _validate_onnx(source: str, cfg: dict) -> dict:
+    size = cfg["input_size"]
+    if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size):
+        raise ConfigError(f"{source}: field 'onnx.input_size' must be [height, width] positive integers, got {size!r}")
+    strides = cfg["strides"]
+    if not strides or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in strides):
+        raise ConfigError(f"{source}: field 'onnx.strides' must be a list of positive integers, got {strides!r}")
+    if not cfg["decoded"]:
+        bad = [s for s in strides if size[0] % s or size[1] % s]
+        if bad:
+            raise ConfigError(f"{source}: field 'onnx.input_size' {size} must be divisible by every stride "
+                              f"(not by {bad}) when decoded is false")
+    cmap = {}
+    for k, v in cfg["class_map"].items():
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ConfigError(f"{source}: field 'onnx.class_map' keys must be class indices >= 0, got {k!r}")
+        if not isinstance(v, str):
+            raise ConfigError(f"{source}: field 'onnx.class_map.{k}' must be a name (str), got {v!r}")
+        cmap[k] = v
+    cfg["input_size"] = tuple(int(v) for v in size)
+    cfg["strides"] = tuple(int(v) for v in strides)
+    cfg["class_map"] = cmap
+    return cfg
+
+
+def _validate_instance(obj, source: str, section: str) -> None:
+    """Validate (and normalise) a section dataclass built directly in code."""
+    values = {f.name: _check(source, f"{section}.{f.name}", getattr(obj, f.name), f) for f in fields(obj)}
+    if section == "onnx":
+        values = _validate_onnx(source, values)
+    for name, value in values.items():
+        object.__setattr__(obj, name, value)
+
+
+def _build_section(source: str, section: str, data: Mapping[str, Any] | None):
+    cls = _SECTIONS[section]
+    data = {} if data is None else data
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: field '{section}' must be a mapping, got {data!r}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{source}: unknown field(s) {', '.join(f'{section}.{k}' for k in unknown)}; "
+                          f"valid: {', '.join(sorted(known))}")
+    values = {}
+    for name, f in known.items():
+        value = data[name] if name in data else (f.default_factory() if f.default is dataclasses.MISSING else f.default)
+        values[name] = _check(source, f"{section}.{name}", value, f)
+    if section == "onnx":
+        values = _validate_onnx(source, values)
+    return cls(**values)
+
+
+def detector_config_from_dict(data: Mapping[str, Any] | None, source: str = "DetectorConfig") -> DetectorConfig:
+    """Validate a mapping {motion: {...}, onnx: {...}, dets: {...}} (a `detector:` key may wrap it)."""
+    data = {} if data is None else data
+    if isinstance(data, Mapping) and "detector" in data and len(data) == 1:
+        data = data["detector"] or {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: expected a mapping with sections {', '.join(_SECTIONS)}")
+    unknown = sorted(set(data) - set(_SECTIONS))
+    if unknown:
+        raise ConfigError(f"{source}: unknown field(s) {', '.join(map(str, unknown))}; valid: {', '.join(_SECTIONS)}")
+    return DetectorConfig(**{name: _build_section(source, name, data.get(name)) for name in _SECTIONS})
+
+
+def load_detector_config(path: str | Path | None = None) -> DetectorConfig:
+    """Read configs/detector.yaml (None: the defaults). Raises ConfigError naming file and field."""
+    if path is None:
+        return DetectorConfig()
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    return detector_config_from_dict(data, source=str(path))
