@@ -87,6 +87,9 @@ class FileSource(VideoSource):
             self._stream.codec_context.thread_count = int(threads)
         self._time_base = float(self._stream.time_base) if self._stream.time_base else None
         self.num_frames: int | None = int(self._stream.frames) or None  # from the header, if known
+        rate = self._stream.average_rate or self._stream.guessed_rate
+        self._fps = float(rate) if rate else 0.0
+        self._size = (int(self._stream.codec_context.width), int(self._stream.codec_context.height))
 
         self._times: np.ndarray | None = None
         self._times_file = None
@@ -135,16 +138,15 @@ class FileSource(VideoSource):
     # -- properties -------------------------------------------------------------------------------
     @property
     def width(self) -> int:
-        return int(self._stream.codec_context.width)
+        return self._size[0]
 
     @property
     def height(self) -> int:
-        return int(self._stream.codec_context.height)
+        return self._size[1]
 
     @property
     def fps(self) -> float:
-        rate = self._stream.average_rate or self._stream.guessed_rate
-        return float(rate) if rate else 0.0
+        return self._fps
 
     # -- decoding ---------------------------------------------------------------------------------
     def _corrupt(self, what: str, exc: Exception) -> None:
