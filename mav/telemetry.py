@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -263,6 +264,7 @@ class TelemetryStore:
         self._last_att_recv: float | None = None
         self._pending: list = []
         self._other_sources: set = set()
+        self._lock = threading.RLock()  # handle() may run in a link thread while frames query
         self._gimbal_earth: dict = {}   # sample time -> earth-frame q of a vehicle-frame gimbal sample (memo)
         self._unknown_logged: set = set()
 
@@ -278,8 +280,13 @@ class TelemetryStore:
         """Feed one pymavlink message; returns True when it was used.
 
         recv_unix: receive time (UNIX s); defaults to ``msg._timestamp`` (pymavlink stamps live
-        messages with time.time() and tlog messages with the record time).
+        messages with time.time() and tlog messages with the record time). Thread-safe with
+        respect to the queries.
         """
+        with self._lock:
+            return self._handle(msg, recv_unix)
+
+    def _handle(self, msg, recv_unix) -> bool:
         mtype = msg.get_type()
         if recv_unix is None:
             recv_unix = getattr(msg, "_timestamp", None)
@@ -464,20 +471,23 @@ class TelemetryStore:
     def add_attitude(self, unix_time: float, q, generation: int = 0) -> bool:
         """Attitude sample (w, x, y, z) at a UNIX time (bypasses the MAVLink clock)."""
         q = np.asarray(q, dtype=np.float64)
-        if not np.all(np.isfinite(q)) or not np.isfinite(unix_time):
-            self._drop("nan", "attitude q = %r at t = %r is not finite", q, unix_time)
-            return False
-        ok = self._append(self.attitude, float(unix_time), q / np.linalg.norm(q), generation, "attitude", -1)
-        if ok:
-            self._last_att_recv = float(unix_time)
-        return ok
+        with self._lock:
+            if not np.all(np.isfinite(q)) or not np.isfinite(unix_time) or np.linalg.norm(q) < 0.5:
+                self._drop("nan", "attitude q = %r at t = %r is not a finite unit quaternion", q, unix_time)
+                return False
+            ok = self._append(self.attitude, float(unix_time), q / np.linalg.norm(q), generation, "attitude", -1)
+            if ok:
+                self._last_att_recv = float(unix_time)
+            return ok
 
     def add_local_position(self, unix_time: float, xyz, generation: int = 0) -> bool:
+        """Local NED position sample (m) at a UNIX time (bypasses the MAVLink clock)."""
         xyz = np.asarray(xyz, dtype=np.float64)
-        if not np.all(np.isfinite(xyz)) or not np.isfinite(unix_time):
-            self._drop("nan", "local position %r at t = %r is not finite", xyz, unix_time)
-            return False
-        return self._append(self.local, float(unix_time), xyz, generation, "local position", -1)
+        with self._lock:
+            if not np.all(np.isfinite(xyz)) or not np.isfinite(unix_time):
+                self._drop("nan", "local position %r at t = %r is not finite", xyz, unix_time)
+                return False
+            return self._append(self.local, float(unix_time), xyz, generation, "local position", -1)
 
     # -- queries ------------------------------------------------------------------------------------
     def is_stale(self, now: float | None = None) -> bool:
@@ -584,6 +594,10 @@ class TelemetryStore:
 
     def query(self, unix_time: float) -> PoseQuery:
         """Pose at a UNIX time with the reason when there is none (see REASONS)."""
+        with self._lock:
+            return self._query(unix_time)
+
+    def _query(self, unix_time: float) -> PoseQuery:
         c = self.config
         t = float(unix_time)
         q, reason, detail = self._interp_attitude(t)
