@@ -4,11 +4,11 @@ Pure numpy (no torch), so the tracker's preallocated arrays go in without per-tr
 
 Every track gets an affine frame taken from the most recent history entry X_T = [cx0, cy0, a0, h0, ...]:
     offset = [cx0, cy0, a0, h0, 0, 0, 0, 0]          (N, 8)
-    scale  = [s,   s,   1,  s,  s, s, 1, s],  s = max(h0, MIN_HEIGHT)        (N, 8)
+    scale  = [s,   s,   r,  s,  s, s, r, s],  s = max(h0, MIN_HEIGHT), r = max(a0, MIN_ASPECT)   (N, 8)
     x_n    = (x - offset) / scale
 i.e. positions relative to the last box centre and height, in units of the box height; the aspect
-ratio relative to the last one (it is already unitless); velocities per frame in box heights per
-frame. The same transform applies to the history, the Kalman prior mean and the target; σ is only
+ratio relative to the last one; velocities per frame in box heights per
+frame; the aspect ratio and its velocity relative to the last aspect ratio. The same transform applies to the history, the Kalman prior mean and the target; σ is only
 divided by the scale and floored at SIGMA_MIN (the gate's σ head has the same ε, so σ_fuse ≥ 5e-3
 box heights and the NLL stays bounded). Normalised history and Kalman inputs are clipped to ±CLIP so an outlier
 (a wild detection, a tiny box) cannot blow up the network.
@@ -25,6 +25,7 @@ import numpy as np
 
 NORMALIZATION_VERSION = 1  # bump when anything below changes; weights record it
 MIN_HEIGHT = 1.0  # px, floor on the scale
+MIN_ASPECT = 0.1  # floor on the aspect-ratio scale
 CLIP = 20.0  # box heights (normalised units)
 SIGMA_MIN = 5e-3  # floor on the normalised Kalman σ (its va entry is ~1e-5: an unbounded NLL otherwise)
 _PIXEL_DIMS = np.array([1, 1, 0, 1, 1, 1, 0, 1], dtype=bool)  # dims measured in pixels
@@ -52,7 +53,8 @@ def frame_of(last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     offset = np.zeros((n, 8))
     offset[:, :4] = last[:, :4]
     s = np.maximum(last[:, 3], MIN_HEIGHT)
-    scale = np.where(_PIXEL_DIMS, s[:, None], 1.0)
+    r = np.maximum(last[:, 2], MIN_ASPECT)
+    scale = np.where(_PIXEL_DIMS, s[:, None], r[:, None])
     return offset, scale
 
 

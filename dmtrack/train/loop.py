@@ -48,7 +48,8 @@ class TrainConfig:
     aux_l1: float = 1.0  # weight of L1(x_mam) so the predictor also stands alone (fusion none/average)
     grad_clip: float = 1.0  # max gradient norm, 0 = off
     val_fraction: float = 0.1  # held-out tracks (not windows) for validation
-    max_windows: int = 0  # cap on training windows per epoch set (random subset), 0 = all
+    max_windows: int = 0  # cap on training windows (random subset), 0 = all
+    max_tracks: int = 0  # cap on training tracks (random subset, before windows; val gets the same fraction), 0 = all
     seed: int = 0
     threads: int = 1  # torch intra-op threads (1: measured fastest on the 2-core CPU), 0 = torch's default
     model: MotionNetConfig = field(default_factory=MotionNetConfig)
@@ -189,6 +190,12 @@ def train(
     else:
         tracks, files = load_tracks(list(data))
         train_tracks, val_tracks = split_tracks(tracks, cfg.val_fraction, cfg.seed)
+    if cfg.max_tracks and len(train_tracks) > cfg.max_tracks:
+        rng = np.random.default_rng(cfg.seed)
+        n_val = max(1, int(round(cfg.max_tracks * cfg.val_fraction)))
+        train_tracks = [train_tracks[i] for i in np.sort(rng.choice(len(train_tracks), cfg.max_tracks, replace=False))]
+        if len(val_tracks) > n_val:
+            val_tracks = [val_tracks[i] for i in np.sort(rng.choice(len(val_tracks), n_val, replace=False))]
     T = cfg.model.history_length
     train_ws = build_windows(train_tracks, T, cfg.augment, seed=cfg.seed)
     val_ws = build_windows(val_tracks, T, cfg.augment, seed=cfg.seed + 1)

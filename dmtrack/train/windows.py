@@ -18,7 +18,8 @@ and missed frames store the learned prediction; here both come from the Kalman f
 windows can be built once before training.
 
 Target: the true next box [cx, cy, a, h] and its true per-frame velocity (gt_t - gt_{t-1}).
-Arrays are normalised with dmtrack.motion.normalize, exactly as inference does.
+Arrays are normalised with dmtrack.motion.normalize, exactly as inference does; windows whose
+normalised target exceeds MAX_TARGET are dropped (truncated boxes at the border, see below).
 
 Flags per window (for the prediction-quality bench), from the ground truth around the target:
     TURN   heading change between v_t and mean(v_{t-3..t-1}) > 8°, both speeds > 1 px/frame
@@ -35,6 +36,8 @@ from dmtrack.motion import history as H
 from dmtrack.motion.normalize import normalize, normalize_target
 
 TURN, SPEED, GAP = 1, 2, 4
+MAX_TARGET = 5.0  # windows whose normalised target exceeds this (|Δ| > 5 box heights or 5x aspect in one
+# frame: boxes truncated at the image border, targets leaving the view) are dropped as outliers
 
 
 @dataclass(frozen=True)
@@ -177,9 +180,10 @@ def _replay(tracks, track_ids, T, aug, rng, kf, sigma_of) -> WindowSet:
     kal_abs = np.concatenate(out["kal"])
     nz = normalize(hist_abs, kal_abs, np.concatenate(out["sig"]))
     target_abs = np.concatenate(out["target"])
+    target_n = normalize_target(target_abs, nz.offset, nz.scale)
+    keep = np.abs(target_n).max(1) <= MAX_TARGET
     return WindowSet(
         history=nz.history, cv=nz.cv, kalman=nz.kalman, kalman_sigma=nz.kalman_sigma,
-        target=normalize_target(target_abs, nz.offset, nz.scale), offset=nz.offset, scale=nz.scale,
-        target_abs=target_abs, kalman_abs=kal_abs,
+        target=target_n, offset=nz.offset, scale=nz.scale, target_abs=target_abs, kalman_abs=kal_abs,
         flags=np.concatenate(out["flags"]), track=np.concatenate(out["track"]),
-    )
+    ).subset(keep)
