@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import warnings
 from pathlib import Path
 
 import cv2
@@ -115,8 +116,10 @@ def onnx_models(tmp_path_factory):
     paths = {}
     for name, model, shape in (("decoded", Decoded(), (1, 3, 64, 96)), ("raw", Raw(), (1, 3, 64, 64))):
         paths[name] = out / f"{name}.onnx"
-        torch.onnx.export(model, (torch.zeros(shape),), str(paths[name]), dynamo=False,
-                          input_names=["images"], output_names=["output"], opset_version=13)
+        with warnings.catch_warnings():   # the legacy exporter's deprecation / tracer chatter
+            warnings.simplefilter("ignore")
+            torch.onnx.export(model, (torch.zeros(shape),), str(paths[name]), dynamo=False,
+                              input_names=["images"], output_names=["output"], opset_version=13)
     return paths
 
 
@@ -185,10 +188,13 @@ def test_dets_replay_of_demo_recording():
     if not (demo / "det.txt").is_file():
         pytest.skip("companion/data/demo not generated yet")
     det = make_detector(f"dets:{demo / 'det.txt'}")
-    first = det.detect(Frame(1, 0.0, None))
-    assert len(first) > 0
-    np.testing.assert_allclose(first.xyxy[0], [179.76, 130.12, 179.76 + 42.70, 130.12 + 46.65], atol=1e-6) \
-        if (demo / "det.txt").read_text().startswith("1,-1,179.76") else None
+    rows = np.loadtxt(demo / "det.txt", delimiter=",", ndmin=2)
+    for f in (1, int(rows[len(rows) // 2, 0])):
+        mine = rows[rows[:, 0] == f]
+        out = det.detect(Frame(f, 0.0, None))
+        np.testing.assert_allclose(out.xyxy, np.c_[mine[:, 2:4], mine[:, 2:4] + mine[:, 4:6]], atol=1e-9)
+        np.testing.assert_allclose(out.scores, mine[:, 6])
+    assert len(det.detect(Frame(det.num_frames + 1, 0.0, None))) == 0
 
 
 class Flaky(Detector):
