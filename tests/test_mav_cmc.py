@@ -147,3 +147,25 @@ def test_latency_matters():
             errs_good.append(ground_error(Hg, t - 0.1, t))
             errs_bad.append(ground_error(Hb, t - 0.1, t))
     assert max(errs_good) < 0.5 and max(errs_bad) > 2 * max(errs_good)
+
+
+def test_store_pose_provider_frame_clocks():
+    from mav.poses import StorePoseProvider
+
+    store = TelemetryStore()
+    skew = -2.5   # the autopilot's UNIX clock runs 2.5 s behind this computer's
+    for recv, m in telemetry_stream(t_end=4.0, gap=(99, 99), delay=0.02):
+        m._timestamp = recv - skew
+        store.handle(m)
+    assert abs(store.clock.skew - (skew - 0.02)) < 1e-6   # includes the 20 ms minimum link delay
+    auto = StorePoseProvider(store)
+    recv = StorePoseProvider(store, frame_clock="receive")
+    t_ap = OFFSET + 2.5
+    assert np.allclose(auto(t_ap).R_ned_body, recv(t_ap - skew + 0.02).R_ned_body, atol=1e-12)
+    assert auto(t_ap - skew + 10) is None and auto.last_reason == "stale"
+    with pytest.raises(ValueError, match="frame_clock"):
+        StorePoseProvider(store, frame_clock="gps")
+    src = make_cmc_source("telemetry", pose_provider=recv, camera=CAM)
+    src.motion_for_frame(1, t_ap - skew)
+    H, name = src.motion_for_frame(2, t_ap - skew + 0.1)
+    assert name == "telemetry" and ground_error(H, t_ap - 0.02, t_ap + 0.08) < 0.05   # store time = frame + measured skew
