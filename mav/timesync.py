@@ -111,6 +111,7 @@ class AutopilotClock:
         self._skew_warned = False
         self._offset: float | None = None
         self.source: str | None = None
+        self._source_before_reboot: str | None = None
         self._reset_epoch()
 
     def _reset_epoch(self) -> None:
@@ -163,6 +164,7 @@ class AutopilotClock:
             self.name, back, boot_s, self.epoch,
         )
         self._reset_epoch()
+        self._source_before_reboot = self.source
         self._offset = None
         self.source = None
 
@@ -232,7 +234,8 @@ class AutopilotClock:
                 )
                 if self.skew is not None:
                     offset, used = est["receive"] + self.skew, "receive"
-                elif waited:
+                elif waited or self._source_before_reboot == "receive":
+                    # (no SYSTEM_TIME before the reboot either: nothing to wait for)
                     offset, used = est["receive"], "receive"
         elif src in est:
             offset, used = est[src], src

@@ -111,3 +111,12 @@ def test_timesync_request_reply_fields_round_trip_through_the_clock():
     assert abs(clk.offset - OFFSET) < 1e-6
     rep = timesync_reply(0, 123456, 2.0)
     assert rep == {"tc1": 2_000_000_000, "ts1": 123456}
+
+
+def test_reboot_without_system_time_maps_at_once():
+    clk = AutopilotClock()
+    for k in range(100):
+        clk.observe(50.0 + 0.02 * k, 50.0 + 0.02 * k + OFFSET + 0.01)
+    assert clk.source == "receive" and clk.skew is None
+    assert clk.observe(0.1, 60.0 + OFFSET) == "reboot"
+    assert clk.ready and abs(clk.to_unix(0.1) - (60.0 + OFFSET)) < 1e-9
