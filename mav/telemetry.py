@@ -91,6 +91,9 @@ class TelemetryConfig:
     capacity           int    samples kept per series (ring buffer; 4096 ≈ 80 s at 50 Hz)
     max_extrapolate_s  float  attitude is held (at constant rate) this long past the newest sample
     position_max_gap_s float  position/height interpolated only between samples this close; else none
+    position_max_speed_mps float  consecutive positions implying a faster motion are a jump (EKF
+                              origin reset: the SITL log's LOCAL_POSITION_NED jumps 545 m), never
+                              interpolated across
     gimbal_max_gap_s   float  same for the gimbal attitude; beyond it the pose is 'gimbal_stale'
     gimbal_clock       str    'own': the gimbal's time_boot_ms is its own clock (mapped by receive
                               time + the autopilot's measured skew; safe for any gimbal);
@@ -107,6 +110,7 @@ class TelemetryConfig:
     capacity: int = 4096
     max_extrapolate_s: float = 0.25
     position_max_gap_s: float = 2.0
+    position_max_speed_mps: float = 150.0
     gimbal_max_gap_s: float = 0.5
     gimbal_clock: str = "own"
     height_source: str = "auto"
@@ -115,7 +119,7 @@ class TelemetryConfig:
     log_every: int = 100
 
     def __post_init__(self) -> None:
-        for name in ("stale_after_s", "max_extrapolate_s", "position_max_gap_s", "gimbal_max_gap_s"):
+        for name in ("stale_after_s", "max_extrapolate_s", "position_max_gap_s", "gimbal_max_gap_s", "position_max_speed_mps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"TelemetryConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -266,6 +270,7 @@ class TelemetryStore:
         self._other_sources: set = set()
         self._lock = threading.RLock()  # handle() may run in a link thread while frames query
         self._gimbal_earth: dict = {}   # sample time -> earth-frame q of a vehicle-frame gimbal sample (memo)
+        self._segments: dict = {}       # id(series) -> position segment (bumped at a jump)
         self._unknown_logged: set = set()
 
     # -- logging helpers ----------------------------------------------------------------------------
@@ -353,7 +358,30 @@ class TelemetryStore:
             self._flush_pending()   # older queued samples go in first
         return self._append(series, tg[0], values, tg[1], what, boot_ms)
 
+    _SEGMENT = 1 << 32   # generation offset per position jump (generations stay distinct)
+
+    def _position_generation(self, series: TimeSeries, t: float, values, gen: int, what: str) -> int:
+        """gen, raised by a new segment when the position jumps faster than position_max_speed_mps."""
+        seg = self._segments.get(id(series), 0)
+        n = len(series)
+        if n:
+            t0 = series.times[-1]
+            dt = t - t0
+            if dt > 0:
+                step = float(np.linalg.norm(np.asarray(values[:3], dtype=np.float64) - series.values[-1, :3]))
+                if step / dt > self.config.position_max_speed_mps:
+                    seg += 1
+                    self._segments[id(series)] = seg
+                    self.counts[f"{what} jumps"] += 1
+                    log.warning(
+                        "telemetry: %s jumped %.1f m in %.3f s (%.0f m/s > %.0f: EKF reset?); not interpolated across",
+                        what, step, dt, step / dt, self.config.position_max_speed_mps,
+                    )
+        return gen + seg * self._SEGMENT
+
     def _append(self, series: TimeSeries, t: float, values, gen: int, what: str, boot_ms) -> bool:
+        if series is self.local or series is self.global_:
+            gen = self._position_generation(series, t, values, gen, what)
         status = series.append(t, values, gen)
         if status == "ok":
             return True

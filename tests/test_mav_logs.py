@@ -168,3 +168,33 @@ def test_bad_ulog_names_the_file(tmp_path):
     p.write_bytes(b"not a ulog at all" * 10)
     with pytest.raises(ValueError, match="junk.ulg"):
         read_ulog(p)
+
+
+def test_real_tlog_drives_telemetry_cmc(shared_data, sitl_store):
+    from dmtrack.geometry.camera import CameraModel
+    from dmtrack.geometry.cmc import make_cmc_source
+
+    cam = CameraModel(fx=1000.0, fy=1000.0, cx=640.0, cy=360.0, width=1280, height=720, mount_pitch=-90.0, latency_s=0.03)
+    src = make_cmc_source("auto", pose_provider=sitl_store, camera=cam)
+    first, last = sitl_store.time_range()
+    times = np.arange(first + 1.0, last, 1 / 30.0)
+    n_bad = 0
+    for k, t in enumerate(times):
+        H, name = src.motion_for_frame(k, t)
+        if H is not None:
+            n_bad += not (np.all(np.isfinite(H)) and abs(np.linalg.det(H)) > 0.5)
+    c = src.counts
+    assert n_bad == 0
+    # most frames compensated from telemetry; the log's 2-3 s drop-outs (and its clock jump) are not
+    assert c["telemetry"] > 0.9 * len(times) and 30 < c["none"] < 0.1 * len(times)
+    assert any("gap" in r for r in src.reasons) and any("clock_jump" in r for r in src.reasons)
+
+
+def test_real_tlog_local_position_reset_is_not_interpolated(shared_data, sitl_store):
+    # the SITL log's LOCAL_POSITION_NED jumps ~545 m at one sample (EKF origin reset)
+    assert sitl_store.counts["LOCAL_POSITION_NED jumps"] == 1
+    t, v = sitl_store.local.times, sitl_store.local.values
+    i = int(np.argmax(np.linalg.norm(np.diff(v, axis=0), axis=1)))
+    mid = 0.5 * (t[i] + t[i + 1])
+    pose = sitl_store.pose_at(mid)
+    assert pose is not None and pose.position_frame == "global"   # the continuous global track instead

@@ -249,3 +249,20 @@ def test_config_from_yaml_validates_fields(tmp_path):
         telemetry_config_from_dict({"time": {"source": "gps"}}, file="x.yaml")
     with pytest.raises(ConfigError, match=r"x\.yaml: telemetry\.capacity: expected a number"):
         telemetry_config_from_dict({"capacity": "big"}, file="x.yaml")
+
+
+def test_global_position_only_gives_global_frame_and_relative_alt():
+    store = TelemetryStore()
+    store.handle(ap(systime(1000), 1.0 + OFFSET))
+    for k in range(20):
+        b = 1000 + 100 * k
+        lat = int((47.0 + 1e-5 * k) * 1e7)   # ≈ 1.11 m north per sample
+        store.handle(ap(mavlink.MAVLink_global_position_int_message(b, lat, int(8.5e7), 540_000, 40_000 + k, 0, 0, 0, 0), b * 1e-3 + OFFSET))
+        store.handle(ap(att(b), b * 1e-3 + OFFSET))
+    pose = store.pose_at(1.55 + OFFSET)
+    assert pose.position_frame == "global" and pose.height_agl == pytest.approx(40.0055, abs=1e-6)
+    assert pose.position_ned[0] == pytest.approx(5.5 * 1.1119, rel=2e-3) and abs(pose.position_ned[1]) < 1e-6
+    assert store.home[0] == pytest.approx(47.0)
+    # no GPS fix (0, 0) is not a position
+    assert not store.handle(ap(mavlink.MAVLink_global_position_int_message(3100, 0, 0, 0, 0, 0, 0, 0, 0), 3.1 + OFFSET))
+    assert store.dropped["no_fix"] == 1
