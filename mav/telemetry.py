@@ -492,8 +492,7 @@ class TelemetryStore:
         "SYSTEM_TIME": _on_system_time,
         "TIMESYNC": _on_timesync,
         "HEARTBEAT": _on_heartbeat,
-        "GIMBAL_DEVICE_ATTITUDE_STATUS": _on_gimbal,   # when the gimbal is configured as the autopilot itself
-    }
+    }   # GIMBAL_DEVICE_ATTITUDE_STATUS only from config.gimbal (which may equal config.autopilot)
 
     # -- direct feeding (ULog, tests, other sources): times already in UNIX seconds -----------------
     def add_attitude(self, unix_time: float, q, generation: int = 0) -> bool:

@@ -152,6 +152,7 @@ def test_gimbal_only_from_configured_device(flags, earth):
         store.handle(ap(att(b, yaw=0.5), recv))
         store.handle(gimbal(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, flags, list(gq), 0, 0, 0, 0), recv))
         store.handle(impostor(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, flags, [1, 0, 0, 0], 0, 0, 0, 0), recv))
+        store.handle(ap(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, flags, [1, 0, 0, 0], 0, 0, 0, 0), recv))
     pose = store.pose_at(10.5 + OFFSET)
     # the pose's gimbal attitude is always earth-frame; vehicle-frame samples get the vehicle's yaw
     assert pose.gimbal is not None and pose.gimbal.flags == 64
