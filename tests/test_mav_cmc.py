@@ -169,3 +169,10 @@ def test_store_pose_provider_frame_clocks():
     src.motion_for_frame(1, t_ap - skew)
     H, name = src.motion_for_frame(2, t_ap - skew + 0.1)
     assert name == "telemetry" and ground_error(H, t_ap - 0.02, t_ap + 0.08) < 0.05   # store time = frame + measured skew
+
+
+def test_bound_pose_at_also_reports_reasons():
+    store = TelemetryStore()
+    src = make_cmc_source("telemetry", pose_provider=store.pose_at, camera=CAM)
+    assert src.motion_for_frame(1, OFFSET) == (None, "none")
+    assert src.reasons["no_attitude"] == 1

@@ -154,7 +154,8 @@ class TelemetryMotionSource(CameraMotionSource):
         """The provider's pose at this frame's exposure time (None with ``last_reason``)."""
         pose = self.pose_provider(unix_time - self.latency_s)
         if pose is None:
-            self.last_reason = str(getattr(self.pose_provider, "last_reason", "no pose"))
+            owner = getattr(self.pose_provider, "__self__", self.pose_provider)   # store or store.pose_at
+            self.last_reason = str(getattr(owner, "last_reason", "no pose"))
         return pose
 
     def homography(self, unix_time: float) -> np.ndarray | None:
