@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "processed on the recording's clock; anything else is a live link.",
     )
     p.add_argument("--demo", action="store_true", help="replay the recording bundled with the package")
-    p.add_argument("--recording", help="a recording folder (video.mp4, frames.csv, flight.tlog, camera.yaml, det.txt)")
+    p.add_argument("--recording", help="a recording folder: video.mp4, frames.csv, flight.tlog and camera.yaml fill "
+                                       "--video/--frame-times/--mav/--camera; its det.txt is replayed unless --detector is given")
     p.add_argument("--config", help="YAML with any of these options (flags override it)")
     p.add_argument("--mav", help="MAVLink: udp:14550, udpout:host:port, tcp:host:port, /dev/ttyACM0,57600, or a .tlog to replay")
     p.add_argument("--video", help="video file, camera device (0, /dev/video0) or stream URL (rtsp://...)")
@@ -89,6 +90,8 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
                           ("camera", "camera.yaml")):
             if values.get(key) is None and (rec / name).exists():
                 values[key] = str(rec / name)
+        if values.get("detector") is None and (rec / "det.txt").exists():
+            values["detector"] = f"dets:{rec / 'det.txt'}"  # the detections saved with the recording
     for key in ("allowed_senders", "autopilot", "gimbal"):
         if key in values and isinstance(values[key], list):
             values[key] = tuple(values[key])
