@@ -1,0 +1,330 @@
+"""The companion live on UDP, against an autopilot replayed in real time from a recording.
+
+The test process plays the autopilot: it re-sends the raw bytes of every packet of
+``orbit_track/flight.tlog`` (``msg.get_msgbuf()``) at its recorded time offset from one UDP socket
+on 127.0.0.1, and it is also the ground station (sysid 255, compid 190) on the same socket, as
+an autopilot that routes the GCS link would be: the tlog's own COMMAND_LONGs are left out and the
+test sends its own TRACK_POINT (at the centre of a track the companion reports in its DMT_TRK track
+list) and STOP. The companion runs as ``dmtrack-companion --mav udp:127.0.0.1:PORT`` in a
+subprocess, live: the wall clock, the video file paced like a camera.
+
+Everything waits with a deadline; the recording is 8 s of video.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from mav.camera_protocol import decode_track_list  # noqa: E402
+
+REC = Path(__file__).parent / "recordings" / "orbit_track"
+ACTIVE, COASTING, IDLE = 1, 8, 0
+GCS = (255, 190)
+CAMERA = (1, 100)
+STARTUP_S = 20.0            # interpreter + imports + first frame on a loaded 2-core machine
+
+
+def free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def read_tlog(path: Path, skip=lambda m: False) -> list[tuple[float, bytes]]:
+    """[(offset s from the first record, raw packet bytes)] of a tlog, in record order."""
+    conn = mavutil.mavlink_connection(str(path))
+    out, t0 = [], None
+    try:
+        while (m := conn.recv_match()) is not None:
+            if m.get_type() == "BAD_DATA" or skip(m):
+                continue
+            t0 = m._timestamp if t0 is None else t0
+            out.append((m._timestamp - t0, bytes(m.get_msgbuf())))
+    finally:
+        conn.close()
+    return out
+
+
+@dataclass
+class Received:
+    t: float           # time.monotonic() at reception
+    msg: object
+
+
+class Autopilot:
+    """A UDP peer of the companion: replays recorded packets in real time (``start()`` then
+    ``poll()``), sends ground-station commands as 255/190 and collects what the companion sends.
+
+    ``peer``: where packets go (the companion's port); ``forward_to``: optional callable given
+    every raw datagram received (a router, for the MAVProxy test).
+    """
+
+    def __init__(self, records: list[tuple[float, bytes]], peer: tuple[str, int], forward_to=None) -> None:
+        self.records = records
+        self.peer = peer
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.gcs = mavlink.MAVLink(None, srcSystem=GCS[0], srcComponent=GCS[1])
+        self.forward_to = forward_to
+        self.received: list[Received] = []
+        self._t0: float | None = None
+        self._next = 0
+
+    def start(self) -> None:
+        self._t0 = time.monotonic()
+
+    @property
+    def elapsed(self) -> float:
+        return time.monotonic() - self._t0
+
+    @property
+    def done(self) -> bool:
+        return self._next >= len(self.records)
+
+    def send_raw(self, buf: bytes) -> None:
+        try:
+            self.sock.sendto(buf, self.peer)
+        except OSError:  # the companion's port not open yet (ICMP unreachable): UDP, lost
+            pass
+
+    def command(self, cmd: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send_raw(self.gcs.command_long_encode(*CAMERA, cmd, 0, *p).pack(self.gcs))
+
+    def poll(self, duration: float) -> list[Received]:
+        """Send the records due and receive for `duration` seconds; returns what came in."""
+        end = time.monotonic() + duration
+        new: list[Received] = []
+        while True:
+            now = time.monotonic()
+            if self._t0 is not None:
+                while self._next < len(self.records) and self.records[self._next][0] <= now - self._t0:
+                    self.send_raw(self.records[self._next][1])
+                    self._next += 1
+            wait = end - now
+            if self._t0 is not None and self._next < len(self.records):
+                wait = min(wait, self.records[self._next][0] - (now - self._t0))
+            if wait <= 0 and now >= end:
+                break
+            r, _, _ = select.select([self.sock], [], [], max(0.0, min(wait, 0.02)))
+            if not r:
+                continue
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65536)
+                except (BlockingIOError, ConnectionRefusedError):
+                    break
+                if self.forward_to is not None:
+                    self.forward_to(data)
+                for m in self.parser.parse_buffer(data) or []:
+                    new.append(Received(time.monotonic(), m))
+        self.received.extend(new)
+        return new
+
+    def wait_for(self, pred, timeout: float):
+        """Poll until `pred(Received)` holds for a newly received message; returns it or None."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for r in self.poll(0.02):
+                if pred(r):
+                    return r
+        return None
+
+    def of_type(self, mtype: str, since: float = -math.inf) -> list[Received]:
+        return [r for r in self.received if r.msg.get_type() == mtype and r.t >= since
+                and (r.msg.get_srcSystem(), r.msg.get_srcComponent()) == CAMERA]
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def companion_cmd(port: int, out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "companion.app_cli", "--mav", f"udp:127.0.0.1:{port}",
+            "--video", str(REC / "video.mp4"), "--frame-times", str(REC / "frames.csv"),
+            "--camera", str(REC / "camera.yaml"), "--detector", f"dets:{REC / 'det.txt'}",
+            "--latency", "0.03", "--no-annotate", "--out", str(out), *extra]
+
+
+def start_companion(port: int, out: Path, *extra: str) -> subprocess.Popen:
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(companion_cmd(port, out, *extra), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=env, cwd=Path(__file__).resolve().parents[1])
+
+
+def stop(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        proc.kill()
+    try:
+        out, _ = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        out = ""
+    return out or ""
+
+
+def is_type(mtype: str):
+    return lambda r: r.msg.get_type() == mtype and (r.msg.get_srcSystem(), r.msg.get_srcComponent()) == CAMERA
+
+
+def without_gcs_commands(m) -> bool:
+    return m.get_type() == "COMMAND_LONG"
+
+
+def pick_track(ap: Autopilot, frames_seen: int = 5):
+    """A track matched (ACTIVE) in each of the last `frames_seen` track lists, well inside the image."""
+    lists = decode_track_list([r.msg for r in ap.of_type("DEBUG_FLOAT_ARRAY")])
+    recent = [lists[k] for k in sorted(lists)][-frames_seen:]
+    if len(recent) < frames_seen:
+        return None
+    ids = set.intersection(*({t.track_id for t in tl if t.flags & ACTIVE and not t.flags & COASTING} for tl in recent))
+    for t in recent[-1]:
+        if t.track_id in ids and 0.15 < t.cx < 0.85 and 0.15 < t.cy < 0.85:
+            return t
+    return None
+
+
+@pytest.fixture(scope="module")
+def live_session(tmp_path_factory):
+    """One live run: select a reported track, keep it ~2 s, STOP, let the video end."""
+    out = tmp_path_factory.mktemp("live")
+    port = free_port()
+    records = read_tlog(REC / "flight.tlog", skip=without_gcs_commands)
+    ap = Autopilot(records, ("127.0.0.1", port))
+    proc = start_companion(port, out)
+    log = ""
+    events: dict = {}
+    try:
+        ap.start()  # the tlog has 2 s of telemetry before the first frame: about the companion's start-up
+        hb = ap.wait_for(is_type("HEARTBEAT"), STARTUP_S)
+        assert hb is not None, "no HEARTBEAT from the companion"
+        deadline = time.monotonic() + 8.0
+        target = None
+        while target is None and time.monotonic() < deadline:
+            ap.poll(0.1)
+            target = pick_track(ap)
+        assert target is not None, "the companion's track list never showed a steady track"
+        events["select"] = time.monotonic()
+        events["target"] = target
+        ap.command(mavlink.MAV_CMD_CAMERA_TRACK_POINT, target.cx, target.cy, 0.02, 0)
+        events["select_ack"] = ap.wait_for(is_type("COMMAND_ACK"), 2.0)
+        ap.poll(2.0)
+        events["stop"] = time.monotonic()
+        ap.command(mavlink.MAV_CMD_CAMERA_STOP_TRACKING, 0)
+        events["stop_ack"] = ap.wait_for(is_type("COMMAND_ACK"), 2.0)
+        end = time.monotonic() + 20.0          # the video (8 s) ends: the companion exits by itself
+        while proc.poll() is None and time.monotonic() < end:
+            ap.poll(0.1)
+        events["exited_by_itself"] = proc.poll() is not None
+        events["rc"] = proc.poll()
+    finally:
+        log = stop(proc)
+        ap.close()
+    return out, ap, events, log
+
+
+def test_heartbeat_at_1hz_as_a_camera(live_session):
+    _, ap, _, log = live_session
+    hbs = ap.of_type("HEARTBEAT")
+    assert len(hbs) >= 4, log
+    for r in hbs:
+        assert r.msg.type == mavlink.MAV_TYPE_CAMERA and r.msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+    gaps = [b.t - a.t for a, b in zip(hbs, hbs[1:])]
+    gaps.sort()
+    median = gaps[len(gaps) // 2]
+    assert 0.8 <= median <= 1.2, gaps
+    assert max(gaps) <= 2.0, gaps
+
+
+def test_commands_are_acknowledged(live_session):
+    _, _, events, log = live_session
+    ack = events["select_ack"]
+    assert ack is not None, log
+    m = ack.msg
+    assert (m.command, m.result, m.target_system, m.target_component) == (2004, 0, *GCS), m
+    assert ack.t - events["select"] < 0.5           # answered within a few frames
+    m = events["stop_ack"].msg
+    assert (m.command, m.result, m.target_system, m.target_component) == (2010, 0, *GCS), m
+
+
+def test_status_stream_active_after_selection_idle_after_stop(live_session):
+    _, ap, events, log = live_session
+    status = ap.of_type("CAMERA_TRACKING_IMAGE_STATUS")
+    assert status, log
+    t_first, t_last = status[0].t, status[-1].t
+    rate = (len(status) - 1) / (t_last - t_first)
+    assert rate >= 9.5, f"CAMERA_TRACKING_IMAGE_STATUS at {rate:.1f} Hz"
+    # no window of a second without at least 9 of them
+    times = [r.t for r in status]
+    j = 0
+    for i, t in enumerate(times):
+        while times[j] < t - 1.0:
+            j += 1
+        if t - t_first >= 1.0:
+            assert i - j + 1 >= 9, f"only {i - j + 1} status messages in the second before {t - t_first:.2f} s"
+    before = [r.msg.tracking_status for r in status if r.t < events["select"]]
+    assert before and set(before) == {IDLE}
+    selected = [r.msg for r in status if events["select_ack"].t + 0.2 < r.t < events["stop"]]
+    assert len(selected) >= 15
+    assert all(m.tracking_status & ACTIVE and m.tracking_mode == 2 for m in selected)
+    tgt = events["target"]
+    first = selected[0]
+    cx, cy = (first.rec_top_x + first.rec_bottom_x) / 2, (first.rec_top_y + first.rec_bottom_y) / 2
+    assert math.hypot(cx - tgt.cx, cy - tgt.cy) < 0.1   # the reported rectangle is the selected track
+    after = [r.msg for r in status if r.t > events["stop_ack"].t + 0.2]
+    assert len(after) >= 5 and all(m.tracking_status == IDLE and math.isnan(m.rec_top_x) for m in after)
+
+
+def test_summary_written_when_the_video_ends(live_session):
+    out, _, events, log = live_session
+    assert events["exited_by_itself"] and events["rc"] == 0, log
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "live"
+    assert summary["frames"] + summary["dropped_frames"] >= 200, summary
+    assert summary["commands"]["accepted"] == 2
+    assert summary["messages_received"] > 100     # the replayed telemetry reached the companion
+    assert summary["telemetry"], summary
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_summary_written_on_signal(tmp_path, sig):
+    port = free_port()
+    ap = Autopilot(read_tlog(REC / "flight.tlog", skip=without_gcs_commands), ("127.0.0.1", port))
+    out = tmp_path / "out"
+    proc = start_companion(port, out)
+    try:
+        ap.start()
+        assert ap.wait_for(is_type("HEARTBEAT"), STARTUP_S) is not None, stop(proc)
+        ap.poll(1.0)
+        proc.send_signal(sig)
+        end = time.monotonic() + 10.0
+        while proc.poll() is None and time.monotonic() < end:
+            ap.poll(0.05)
+        rc = proc.poll()
+        assert rc is not None, f"still running 10 s after {sig.name}"
+        log = stop(proc)
+        assert (out / "summary.json").exists(), f"no summary.json after {sig.name} (rc {rc}):\n{log}"
+        summary = json.loads((out / "summary.json").read_text())
+        assert 0 < summary["frames"] < 240 and summary["mode"] == "live"
+        assert (out / "companion.tlog").stat().st_size > 0 and (out / "tracks.txt").exists()
+    finally:
+        stop(proc)
+        ap.close()
