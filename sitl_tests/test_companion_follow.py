@@ -1,0 +1,208 @@
+"""Follow mode in replays of orbit_track (TRACK_POINT on gt target 10 at frame 30, STOP at 200).
+
+The recording's autopilot is armed in GUIDED (HEARTBEAT base_mode 153, custom_mode 4). Variants
+rewrite the autopilot's HEARTBEATs in a copy of the tlog (disarmed; LOITER) to check the safety
+gate. Everything the companion sends is read back from companion.tlog:
+GIMBAL_MANAGER_SET_PITCHYAW (287), FOLLOW_TARGET (144), SET_POSITION_TARGET_LOCAL_NED (84).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from companion.app import AppConfig, Companion  # noqa: E402
+from companion.app_cli import open_pipeline  # noqa: E402
+from dmtrack.formats.mot import read_mot_results  # noqa: E402
+from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
+
+REC = Path(__file__).parent / "recordings" / "orbit_track"
+TARGET = 10
+SELECT_FRAME, STOP_FRAME = 30, 200
+FOLLOW_TYPES = ("GIMBAL_MANAGER_SET_PITCHYAW", "FOLLOW_TARGET", "SET_POSITION_TARGET_LOCAL_NED")
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+GUIDED, LOITER = 4, 5
+TIMES = np.loadtxt(REC / "frames.csv", delimiter=",", skiprows=1)[:, 1]
+
+
+def frame_of(t: float) -> int:
+    return int(np.argmin(np.abs(TIMES - t))) + 1
+
+
+def rewrite_heartbeats(src: Path, dst: Path, base_mode: int | None = None, custom_mode: int | None = None) -> None:
+    """Copy a tlog, changing the autopilot's (1/1) HEARTBEAT base_mode / custom_mode."""
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    conn = mavutil.mavlink_connection(str(src))
+    n = 0
+    with open(dst, "wb") as f:
+        while (m := conn.recv_match()) is not None:
+            buf = bytes(m.get_msgbuf())
+            if m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1):
+                hb = enc.heartbeat_encode(m.type, m.autopilot, m.base_mode if base_mode is None else base_mode,
+                                          m.custom_mode if custom_mode is None else custom_mode,
+                                          m.system_status, m.mavlink_version)
+                enc.seq = m.get_seq()
+                buf = hb.pack(enc)
+                n += 1
+            f.write(struct.pack(">Q", int(round(m._timestamp * 1e6))) + buf)
+    conn.close()
+    assert n >= 10
+
+
+def run(out: Path, follow: str, tlog: Path = REC / "flight.tlog") -> tuple[dict, list]:
+    cfg = AppConfig(video=str(REC / "video.mp4"), frame_times=str(REC / "frames.csv"), mav=str(tlog),
+                    camera=str(REC / "camera.yaml"), detector=f"dets:{REC / 'det.txt'}", out=str(out),
+                    annotate=False, latency=0.03, follow=follow)
+    camera, source, detector, link = open_pipeline(cfg)
+    try:
+        summary = Companion(cfg, camera, source, detector, link).run()
+    finally:
+        link.close()
+        source.close()
+    conn = mavutil.mavlink_connection(str(out / "companion.tlog"))
+    msgs = []
+    while (m := conn.recv_match()) is not None:
+        msgs.append(m)
+    conn.close()
+    return summary, msgs
+
+
+def follow_msgs(msgs) -> list:
+    return [m for m in msgs if m.get_type() in FOLLOW_TYPES]
+
+
+@pytest.fixture(scope="module")
+def gimbal_run(tmp_path_factory):
+    return run(tmp_path_factory.mktemp("gimbal"), "gimbal")
+
+
+@pytest.fixture(scope="module")
+def vehicle_run(tmp_path_factory):
+    return run(tmp_path_factory.mktemp("vehicle"), "vehicle")
+
+
+@pytest.fixture(scope="module")
+def gt_target():
+    gt = read_mot_results(REC / "gt" / "gt.txt")
+    sel = gt.id == TARGET
+    return {int(f): box for f, box in zip(gt.frame[sel], gt.xyxy[sel])}
+
+
+# -- (a) nothing follow-related without the conditions ------------------------------------------
+@pytest.mark.parametrize("follow", ["gimbal", "vehicle"])
+def test_nothing_before_the_selection_and_after_stop(follow, gimbal_run, vehicle_run):
+    summary, msgs = gimbal_run if follow == "gimbal" else vehicle_run
+    sent = follow_msgs(msgs)
+    assert sent, f"{follow}: nothing sent at all (follow counters {summary['follow']})"
+    frames = [frame_of(m._timestamp) for m in sent]
+    assert min(frames) >= SELECT_FRAME, f"{follow}: follow output at frame {min(frames)}, before the selection"
+    assert max(frames) <= STOP_FRAME, f"{follow}: follow output at frame {max(frames)}, after STOP"
+    assert summary["follow"].get("NO_TARGET", 0) >= (SELECT_FRAME - 1) + (240 - STOP_FRAME) - 2, summary["follow"]
+
+
+@pytest.mark.parametrize("follow,base_mode,custom_mode,reason", [
+    ("vehicle", 89, GUIDED, "NOT_ARMED"),              # 153 without the armed bit
+    ("vehicle", 153, LOITER, "WRONG_MODE"),
+    ("gimbal", 89, GUIDED, "NOT_ARMED"),
+], ids=["vehicle-disarmed", "vehicle-loiter", "gimbal-disarmed"])
+def test_nothing_sent_when_disarmed_or_in_another_mode(tmp_path, follow, base_mode, custom_mode, reason):
+    tlog = tmp_path / "flight.tlog"
+    rewrite_heartbeats(REC / "flight.tlog", tlog, base_mode=base_mode, custom_mode=custom_mode)
+    summary, msgs = run(tmp_path / "out", follow, tlog)
+    assert summary["commands"]["accepted"] == 2           # the selection itself still works
+    sent = follow_msgs(msgs)
+    assert not sent, (f"{follow} follow sent {len(sent)} messages ({sent[0].get_type()} at frame "
+                      f"{frame_of(sent[0]._timestamp)}) to a vehicle with base_mode {base_mode}, mode {custom_mode}; "
+                      f"gate counters {summary['follow']}")
+    assert summary["follow"].get(reason, 0) >= STOP_FRAME - SELECT_FRAME - 5, summary["follow"]
+
+
+# -- (b) armed, GUIDED, a selection --------------------------------------------------------------
+def test_gimbal_rates_point_towards_the_target(gimbal_run, gt_target):
+    _, msgs = gimbal_run
+    cam = _camera()
+    cmds = [m for m in msgs if m.get_type() == "GIMBAL_MANAGER_SET_PITCHYAW"]
+    assert len(cmds) >= 0.9 * (STOP_FRAME - SELECT_FRAME), len(cmds)   # one per frame while selected
+    checked = 0
+    for m in cmds:
+        assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 100)
+        assert (m.target_system, m.target_component) == (1, 1)
+        assert math.isnan(m.pitch) and math.isnan(m.yaw)                 # rate control only
+        assert abs(m.pitch_rate) <= 1.0 and abs(m.yaw_rate) <= 1.0
+        box = gt_target.get(frame_of(m._timestamp))
+        if box is None:
+            continue
+        du = (box[0] + box[2]) / 2 - cam["cx"]
+        dv = (box[1] + box[3]) / 2 - cam["cy"]
+        if abs(du) > 10:
+            assert np.sign(m.yaw_rate) == np.sign(du), (frame_of(m._timestamp), du, m.yaw_rate)
+        if abs(dv) > 10:
+            assert np.sign(m.pitch_rate) == -np.sign(dv), (frame_of(m._timestamp), dv, m.pitch_rate)  # below → down
+        checked += 1
+    assert checked >= 100
+
+
+def test_follow_target_beacon_from_another_sysid_near_the_target(vehicle_run):
+    _, msgs = vehicle_run
+    meta = json.loads((REC / "meta.json").read_text())
+    home = meta["home"]
+    world = np.genfromtxt(REC / "gt_world.csv", delimiter=",", names=True)
+    vehicle = _vehicle_positions(home)
+    beacons = [m for m in msgs if m.get_type() == "FOLLOW_TARGET"]
+    assert len(beacons) >= 0.8 * (STOP_FRAME - SELECT_FRAME), len(beacons)
+    rel = []
+    for m in beacons:
+        assert m.get_srcSystem() == 2 and m.get_srcSystem() != 1, m.get_srcSystem()   # ArduPilot drops its own sysid
+        assert m.est_capabilities & 1
+        f = frame_of(m._timestamp)
+        row = world[(world["frame"] == f) & (world["id"] == TARGET)]
+        if not len(row):
+            continue
+        n, e, d = geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt, home["lat"], home["lon"], home["alt"])
+        target = np.array([row["north"][0], row["east"][0], row["down"][0]])
+        slant = np.linalg.norm(target - vehicle(m._timestamp))
+        rel.append(math.hypot(n - target[0], e - target[1]) / slant)
+    assert len(rel) > 100
+    assert np.median(rel) <= 0.05 and np.percentile(rel, 90) <= 0.05, np.percentile(rel, [50, 90, 100])
+
+
+def test_velocity_setpoints_are_bounded_and_steady(vehicle_run):
+    _, msgs = vehicle_run
+    sps = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert len(sps) >= 0.8 * (STOP_FRAME - SELECT_FRAME), len(sps)
+    for m in sps:
+        assert (m.target_system, m.target_component) == (1, 1) and m.get_srcSystem() == 1
+        assert m.type_mask == 0x0DC7 and m.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+        v = np.array([m.vx, m.vy, m.vz])
+        assert np.all(np.isfinite(v)) and math.hypot(m.vx, m.vy) <= 5.0 + 1e-6 and abs(m.vz) <= 1.0
+    t = np.array([m._timestamp for m in sps])
+    assert np.max(np.diff(t)) < 0.5          # > 2 Hz: no GUID_TIMEOUT, PX4 offboard happy
+
+
+def _camera() -> dict:
+    import yaml
+
+    return yaml.safe_load((REC / "camera.yaml").read_text())
+
+
+def _vehicle_positions(home: dict):
+    """time -> vehicle NED around home, from the tlog's GLOBAL_POSITION_INT."""
+    conn = mavutil.mavlink_connection(str(REC / "flight.tlog"))
+    t, p = [], []
+    while (m := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        t.append(m._timestamp)
+        p.append(geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, home["lat"], home["lon"], home["alt"]))
+    conn.close()
+    t, p = np.array(t), np.array(p, float)
+    return lambda ts: np.array([np.interp(ts, t, p[:, k]) for k in range(3)])
+
+
