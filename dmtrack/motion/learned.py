@@ -92,9 +92,10 @@ class LearnedMotion(MotionModel):
         so.intra_op_num_threads = 1
         so.inter_op_num_threads = 1
         sess = ort.InferenceSession(buf.getvalue(), so, providers=["CPUExecutionProvider"])
+        used = {i.name for i in sess.get_inputs()}  # the exporter drops inputs a fusion does not read
 
         def run(*xs):
-            out = sess.run(None, {k: x.numpy() for k, x in zip(_INPUTS, xs)})
+            out = sess.run(None, {k: x.numpy() for k, x in zip(_INPUTS, xs) if k in used})
             return torch.from_numpy(out[0]), torch.from_numpy(out[1])
 
         return run

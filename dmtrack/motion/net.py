@@ -79,7 +79,9 @@ class MotionNet(nn.Module):
 
     def forward(self, history, cv, kalman, kalman_sigma):
         x_mam = cv + self.predictor(history)  # (b, 8)
-        alpha, sigma_mam = self.gate(kalman, kalman_sigma, x_mam)  # (b, 8) each
+        # the gate reads x_mam but sends no gradient back into it: otherwise training trades the
+        # predictor's accuracy for gate features (measured: x_mam L1 3x worse than constant velocity)
+        alpha, sigma_mam = self.gate(kalman, kalman_sigma, x_mam.detach())  # (b, 8) each
         return x_mam, alpha, sigma_mam
 
 
