@@ -8,8 +8,10 @@ For N predicted tracks and M detections every function returns an (N, M) matrix.
                       v_det   = x_det − x̂_{t−1}  the motion the match would imply.
                     The paper writes v_det = x̂_t − x_det, which is zero for a perfect match and
                     points the wrong way; we use the reading above. The cosine is taken as
-                    a·b / (|a||b| + ε²) so that it goes smoothly to 0 (neutral) for a vector
-                    shorter than ε pixels, e.g. a stationary track.
+                    a·b / (|a||b| + σ̄_i²): the direction of a displacement smaller than the
+                    track's own position uncertainty σ̄ carries no information, so the term fades
+                    smoothly to 0 (neutral) for slow or stationary tracks (and is defined for a
+                    zero vector) instead of letting detection jitter pick the match.
     Penalty(i, j)   exp(−‖p̂_i − p_det,j‖² / σ̄_i²),  σ̄ = (σ_cx + σ_cy) / 2   (Gaussian on the centre)
 
     score = w_iou · IoU + w_trend · TrendSim + w_penalty · Penalty      (paper: 0.7, 0.2, 0.1)
@@ -28,23 +30,39 @@ from scipy.optimize import linear_sum_assignment
 from dmtrack.boxes import iou_matrix
 
 ASSOC_MODES = ("iou", "sigma", "uam")
-_TREND_EPS_PX = 1.0
 
 
-def trend_similarity(prev_centre: np.ndarray, pred_centre: np.ndarray, det_centre: np.ndarray) -> np.ndarray:
-    """prev_centre, pred_centre (N, 2); det_centre (M, 2) -> cosines (N, M) in [−1, 1]."""
-    v_track = pred_centre - prev_centre  # (N, 2)
-    v_det = det_centre[None, :, :] - prev_centre[:, None, :]  # (N, M, 2)
-    dot = np.einsum("nk,nmk->nm", v_track, v_det)
-    norms = np.linalg.norm(v_track, axis=1)[:, None] * np.linalg.norm(v_det, axis=2)
-    return dot / (norms + _TREND_EPS_PX**2)
+def trend_similarity(prev_centre: np.ndarray, pred_centre: np.ndarray, det_centre: np.ndarray,
+                     sigma_bar: np.ndarray | float = 1.0) -> np.ndarray:
+    """prev_centre, pred_centre (N, 2); det_centre (M, 2); sigma_bar (N,) px -> cosines (N, M) in [−1, 1]."""
+    trend, _ = _trend_and_distance(prev_centre, pred_centre, det_centre, np.broadcast_to(sigma_bar, (len(pred_centre),)))
+    return trend
 
 
 def gaussian_penalty(pred_centre: np.ndarray, sigma_centre: np.ndarray, det_centre: np.ndarray) -> np.ndarray:
     """pred_centre (N, 2), sigma_centre (N, 2) [σ_cx, σ_cy] px, det_centre (M, 2) -> (N, M) in (0, 1]."""
     d2 = ((pred_centre[:, None, :] - det_centre[None, :, :]) ** 2).sum(axis=2)  # (N, M)
-    sigma_bar = np.maximum(sigma_centre.mean(axis=1), 1e-6)[:, None]  # (N, 1)
+    sigma_bar = _sigma_bar(sigma_centre)[:, None]  # (N, 1)
     return np.exp(-d2 / sigma_bar**2)
+
+
+def _sigma_bar(sigma_centre: np.ndarray) -> np.ndarray:
+    """σ̄ = (σ_cx + σ_cy) / 2, floored away from zero: (N, 2) -> (N,)."""
+    return np.maximum((sigma_centre[:, 0] + sigma_centre[:, 1]) / 2, 1e-6)
+
+
+def _trend_and_distance(prev_centre, pred_centre, det_centre, sigma_bar):
+    """TrendSim (N, M) and the squared centre distance ‖p̂ − p_det‖² (N, M), sharing temporaries:
+    p̂ − p_det = v_track − v_det, so ‖p̂ − p_det‖² = |v_track|² − 2 v_track·v_det + |v_det|²."""
+    vt = pred_centre - prev_centre  # (N, 2)
+    vdx = det_centre[None, :, 0] - prev_centre[:, None, 0]  # (N, M)
+    vdy = det_centre[None, :, 1] - prev_centre[:, None, 1]
+    dot = vdx * vt[:, 0:1] + vdy * vt[:, 1:2]
+    nd2 = vdx * vdx + vdy * vdy
+    nt2 = (vt * vt).sum(axis=1)[:, None]  # (N, 1)
+    trend = dot / (np.sqrt(nt2 * nd2) + (sigma_bar**2)[:, None])
+    d2 = np.maximum(nt2 - 2 * dot + nd2, 0.0)
+    return trend, d2
 
 
 def association_score(
@@ -56,19 +74,20 @@ def association_score(
     weights: tuple[float, float, float] = (0.7, 0.2, 0.1),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Score matrix (N, M) for the given mode, and the IoU matrix (N, M) used for gating."""
+    if mode not in ASSOC_MODES:
+        raise ValueError(f"unknown association mode {mode!r}; valid: {', '.join(ASSOC_MODES)}")
     iou = iou_matrix(pred_xyxy, det_xyxy)
     if mode == "iou":
         return iou, iou
     pred_centre = (pred_xyxy[:, :2] + pred_xyxy[:, 2:]) / 2
     det_centre = (det_xyxy[:, :2] + det_xyxy[:, 2:]) / 2
-    penalty = gaussian_penalty(pred_centre, sigma_centre, det_centre)
+    sigma_bar = _sigma_bar(sigma_centre)
+    trend, d2 = _trend_and_distance(prev_centre, pred_centre, det_centre, sigma_bar)
+    penalty = np.exp(-d2 / (sigma_bar**2)[:, None])
     if mode == "sigma":
         return penalty, iou
-    if mode == "uam":
-        trend = trend_similarity(prev_centre, pred_centre, det_centre)
-        w_iou, w_trend, w_pen = weights
-        return w_iou * iou + w_trend * trend + w_pen * penalty, iou
-    raise ValueError(f"unknown association mode {mode!r}; valid: {', '.join(ASSOC_MODES)}")
+    w_iou, w_trend, w_pen = weights
+    return w_iou * iou + w_trend * trend + w_pen * penalty, iou
 
 
 def assign(score: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

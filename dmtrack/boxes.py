@@ -35,9 +35,14 @@ def xyxy_to_state(b: np.ndarray) -> np.ndarray:
 def state_to_xyxy(s: np.ndarray) -> np.ndarray:
     """[cx, cy, a, h, ...] -> [x1, y1, x2, y2] (extra trailing entries such as velocities are ignored)."""
     s = np.asarray(s, dtype=np.float64)
-    w = s[..., 2] * s[..., 3]
-    h = s[..., 3]
-    return np.stack([s[..., 0] - w / 2, s[..., 1] - h / 2, s[..., 0] + w / 2, s[..., 1] + h / 2], axis=-1)
+    half_w = s[..., 2] * s[..., 3] / 2
+    half_h = s[..., 3] / 2
+    out = np.empty(s.shape[:-1] + (4,))
+    out[..., 0] = s[..., 0] - half_w
+    out[..., 1] = s[..., 1] - half_h
+    out[..., 2] = s[..., 0] + half_w
+    out[..., 3] = s[..., 1] + half_h
+    return out
 
 
 def xywh_to_state(b: np.ndarray) -> np.ndarray:
@@ -58,13 +63,14 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Intersection over union of every pair: a (N, 4) xyxy, b (M, 4) xyxy -> (N, M) in [0, 1]."""
     a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
-    ix1 = np.maximum(a[:, None, 0], b[None, :, 0])  # (N, M)
-    iy1 = np.maximum(a[:, None, 1], b[None, :, 1])
-    ix2 = np.minimum(a[:, None, 2], b[None, :, 2])
-    iy2 = np.minimum(a[:, None, 3], b[None, :, 3])
-    inter = np.clip(ix2 - ix1, 0, None) * np.clip(iy2 - iy1, 0, None)
+    iw = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])  # (N, M)
+    ih = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    np.maximum(iw, 0.0, out=iw)
+    np.maximum(ih, 0.0, out=ih)
+    inter = iw * ih
     union = box_area(a)[:, None] + box_area(b)[None, :] - inter
-    return np.where(union > _EPS, inter / np.maximum(union, _EPS), 0.0)
+    np.maximum(union, _EPS, out=union)
+    return inter / union
 
 
 def warp_points(H: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -13,6 +13,14 @@ def test_trend_similarity_hand_computed():
     np.testing.assert_allclose(cos, [200 / 201, 0.0, -200 / 201, 0.0])
 
 
+def test_trend_fades_below_the_tracks_uncertainty():
+    prev, pred = np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]])  # moving 1 px/frame
+    dets = np.array([[1.0, 0.0]])
+    sure = trend_similarity(prev, pred, dets, sigma_bar=np.array([0.1]))[0, 0]
+    vague = trend_similarity(prev, pred, dets, sigma_bar=np.array([3.0]))[0, 0]
+    assert sure == pytest.approx(1 / 1.01) and vague == pytest.approx(1 / 10)
+
+
 def test_gaussian_penalty_hand_computed():
     pen = gaussian_penalty(np.array([[0.0, 0.0]]), np.array([[2.0, 4.0]]), np.array([[3.0, 0.0], [0.0, 0.0]]))
     # sigma_bar = 3: exp(-9/9), exp(0)
@@ -26,7 +34,8 @@ def test_uam_score_is_the_weighted_sum():
     sigma = np.array([[2.0, 2.0]])
     score, iou = association_score("uam", pred, prev, sigma, det)
     expected_iou = 80 / 120
-    expected = 0.7 * expected_iou + 0.2 * (8 / (2 * 4 + 1)) + 0.1 * np.exp(-4 / 4)
+    # TrendSim = a.b / (|a||b| + sigma_bar^2) with sigma_bar = 2
+    expected = 0.7 * expected_iou + 0.2 * (8 / (2 * 4 + 4)) + 0.1 * np.exp(-4 / 4)
     assert iou[0, 0] == pytest.approx(expected_iou)
     assert score[0, 0] == pytest.approx(expected)
     assert association_score("sigma", pred, prev, sigma, det)[0][0, 0] == pytest.approx(np.exp(-1))
