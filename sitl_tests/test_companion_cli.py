@@ -1,0 +1,118 @@
+"""`dmtrack-companion` as a user runs it: the bundled demo's outputs, and bad inputs.
+
+The demo (companion/data/demo: hover, 150 frames, TRACK_POINT at frame 20, STOP at 130) must
+leave an annotated video that PyAV decodes frame by frame, a companion.tlog that pymavlink's own
+``mavlogdump`` reads, tracks.txt and summary.json. A bad input gives one error line on stderr
+(``dmtrack-companion: error: ...``, no traceback) and exit status 2.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from companion.cli.track import demo_dir
+from dmtrack.formats.mot import read_mot_results
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = Path(demo_dir())
+TIMEOUT_S = 60
+
+
+def companion(*args: str, timeout: float = TIMEOUT_S) -> subprocess.CompletedProcess:
+    exe = shutil.which("dmtrack-companion")
+    cmd = [exe] if exe else [sys.executable, "-m", "companion.app_cli"]
+    return subprocess.run(cmd + list(args), capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env=dict(os.environ, MAVLINK20="1"))
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    r = companion("--demo", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_demo_annotated_video_decodes(demo):
+    import av
+
+    out, _ = demo
+    with av.open(str(out / "annotated.mp4")) as c:
+        stream = c.streams.video[0]
+        frames = [f for f in c.decode(stream)]
+    assert len(frames) == 150
+    assert (frames[0].width, frames[0].height) == (640, 360)
+
+
+def test_demo_tlog_reads_with_mavlogdump(demo):
+    out, _ = demo
+    r = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--format", "json", str(out / "companion.tlog")],
+                       capture_output=True, text=True, timeout=TIMEOUT_S, env=dict(os.environ, MAVLINK20="1"))
+    assert r.returncode == 0, r.stderr
+    msgs = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+    types = Counter(m["meta"]["type"] for m in msgs)
+    assert types["HEARTBEAT"] >= 4                                   # 5 s at 1 Hz
+    assert types["CAMERA_TRACKING_IMAGE_STATUS"] >= 45               # 10 Hz
+    assert types["CAMERA_TRACKING_GEO_STATUS"] >= 20
+    assert types["DEBUG_FLOAT_ARRAY"] >= 25
+    assert "BAD_DATA" not in types
+    acks = [(m["data"]["command"], m["data"]["result"]) for m in msgs if m["meta"]["type"] == "COMMAND_ACK"]
+    assert acks == [(2004, 0), (2010, 0)]
+    hb = next(m["data"] for m in msgs if m["meta"]["type"] == "HEARTBEAT")
+    assert (hb["type"], hb["autopilot"]) == (30, 8)
+    names = {m["data"]["name"] for m in msgs if m["meta"]["type"] == "DEBUG_FLOAT_ARRAY"}
+    assert names == {"DMT_TRK"}
+
+
+def test_demo_tracks_and_summary(demo):
+    out, r = demo
+    tracks = read_mot_results(out / "tracks.txt")
+    assert tracks.num_frames >= 145 and len(tracks.frame) > 1000
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 150 and summary["mode"] == "replay"
+    assert summary["commands"]["accepted"] == 2
+    assert "150 frames" in r.stderr.strip().splitlines()[-1]
+
+
+def _no_fx(tmp_path: Path) -> list[str]:
+    bad = tmp_path / "camera.yaml"
+    bad.write_text("".join(line for line in (DEMO / "camera.yaml").read_text().splitlines(True) if not line.startswith("fx")))
+    return ["--camera", str(bad)]
+
+
+BAD_INPUTS = {
+    "camera-missing-field": (_no_fx, "'fx'"),
+    "camera-missing-file": (lambda p: ["--camera", str(p / "nope.yaml")], "nope.yaml"),
+    "video-missing": (lambda p: ["--video", str(p / "missing.mp4")], "missing.mp4"),
+    "mav-bad-port": (lambda p: ["--mav", "udp:notaport"], "udp:notaport"),
+    "mav-bad-scheme": (lambda p: ["--mav", "bogus://x"], "bogus://x"),
+    "mav-missing-tlog": (lambda p: ["--mav", str(p / "gone.tlog")], "gone.tlog"),
+    "recording-missing": (lambda p: ["--recording", str(p / "norec")], "norec"),
+    "config-unknown-key": (lambda p: (p / "c.yaml").write_text("status_hertz: 5\n") and ["--config", str(p / "c.yaml")],
+                           "status_hertz"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_bad_input_one_line_error_exit_2(tmp_path, case):
+    make_args, must_name = BAD_INPUTS[case]
+    out = tmp_path / "out"
+    args = make_args(tmp_path)
+    if "--recording" not in args:
+        args = ["--demo", *args]
+    r = companion(*args, "--out", str(out))
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr and r.stdout == ""
+    errors = [line for line in r.stderr.splitlines() if line.startswith("dmtrack-companion: error:")]
+    others = [line for line in r.stderr.splitlines()
+              if line and not line.startswith(("dmtrack-companion: error:", "INFO ", "WARNING ", "DEBUG "))]
+    assert len(errors) == 1 and not others, r.stderr
+    assert must_name in errors[0], errors[0]
+    assert not (out / "summary.json").exists()
