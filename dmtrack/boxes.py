@@ -26,10 +26,14 @@ def xywh_to_xyxy(b: np.ndarray) -> np.ndarray:
 def xyxy_to_state(b: np.ndarray) -> np.ndarray:
     """[x1, y1, x2, y2] -> [cx, cy, a, h]; a zero-height box gets a = 0 rather than inf."""
     b = np.asarray(b, dtype=np.float64)
+    out = np.empty(b.shape[:-1] + (4,))
     w = b[..., 2] - b[..., 0]
     h = b[..., 3] - b[..., 1]
-    a = np.where(h > _EPS, w / np.maximum(h, _EPS), 0.0)
-    return np.stack([(b[..., 0] + b[..., 2]) / 2, (b[..., 1] + b[..., 3]) / 2, a, h], axis=-1)
+    out[..., 0] = (b[..., 0] + b[..., 2]) / 2
+    out[..., 1] = (b[..., 1] + b[..., 3]) / 2
+    out[..., 2] = np.divide(w, h, out=np.zeros_like(w), where=h > _EPS)
+    out[..., 3] = h
+    return out
 
 
 def state_to_xyxy(s: np.ndarray) -> np.ndarray:
@@ -56,7 +60,7 @@ def state_to_xywh(s: np.ndarray) -> np.ndarray:
 def box_area(b: np.ndarray) -> np.ndarray:
     """Area of xyxy boxes (negative sizes count as zero)."""
     b = np.asarray(b, dtype=np.float64)
-    return np.clip(b[..., 2] - b[..., 0], 0, None) * np.clip(b[..., 3] - b[..., 1], 0, None)
+    return np.maximum(b[..., 2] - b[..., 0], 0.0) * np.maximum(b[..., 3] - b[..., 1], 0.0)
 
 
 def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -26,6 +26,9 @@ import numpy as np
 
 DIM_X = 8
 DIM_Z = 4
+# fixed standard deviations of the aspect ratio (a, va) rows, which do not scale with height
+_Q_FLOOR = np.array([0.0, 0.0, 1e-2, 0.0, 0.0, 0.0, 1e-5, 0.0])
+_R_FLOOR = np.array([0.0, 0.0, 1e-1, 0.0])
 
 
 @dataclass(frozen=True)
@@ -49,18 +52,17 @@ class KalmanFilter:
         self.H = np.eye(DIM_Z, DIM_X)
 
     # --- noise matrices, (N, 8, 8) and (N, 4, 4) ------------------------------------------------
-    def process_noise(self, mean: np.ndarray) -> np.ndarray:
-        h = mean[:, 3]
+    # std = h · weight + floor, per state dimension (the a and va rows have fixed floors)
+    def _weights(self, pos: float, vel: float) -> np.ndarray:
         p, v = self.noise.std_weight_position, self.noise.std_weight_velocity
-        std = np.stack(
-            [p * h, p * h, np.full_like(h, 1e-2), p * h, v * h, v * h, np.full_like(h, 1e-5), v * h], axis=1
-        )
+        return np.array([pos * p, pos * p, 0.0, pos * p, vel * v, vel * v, 0.0, vel * v])
+
+    def process_noise(self, mean: np.ndarray) -> np.ndarray:
+        std = mean[:, 3:4] * self._weights(1.0, 1.0) + _Q_FLOOR  # (N, 8)
         return _diag(std**2)
 
     def measurement_noise(self, mean: np.ndarray) -> np.ndarray:
-        h = mean[:, 3]
-        p = self.noise.std_weight_position
-        std = np.stack([p * h, p * h, np.full_like(h, 1e-1), p * h], axis=1)
+        std = mean[:, 3:4] * self._weights(1.0, 1.0)[:DIM_Z] + _R_FLOOR  # (N, 4)
         return _diag(std**2)
 
     # --- filter steps ---------------------------------------------------------------------------
@@ -68,12 +70,7 @@ class KalmanFilter:
         """New tracks from measurements z (N, 4): zero velocity, wide velocity uncertainty."""
         z = _check(z, DIM_Z, "measurement")
         mean = np.concatenate([z, np.zeros_like(z)], axis=1)
-        h = z[:, 3]
-        p, v = self.noise.std_weight_position, self.noise.std_weight_velocity
-        std = np.stack(
-            [2 * p * h, 2 * p * h, np.full_like(h, 1e-2), 2 * p * h,
-             10 * v * h, 10 * v * h, np.full_like(h, 1e-5), 10 * v * h], axis=1
-        )
+        std = z[:, 3:4] * self._weights(2.0, 10.0) + _Q_FLOOR  # (N, 8)
         return mean, _diag(std**2)
 
     def predict(self, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -63,9 +63,10 @@ class Detections:
         return Detections(self.xyxy[index], self.scores[index], self.classes[index])
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Track:
-    """A track as the tracker reports it for one frame.
+    """A track as the tracker reports it for one frame (a snapshot: changing it changes nothing in
+    the tracker; slotted rather than frozen because it is built for every track on every frame).
 
     xyxy      (4,) box in pixels: the matched detection's box after the Kalman update, or the
               prediction while the track is lost (coasting)
