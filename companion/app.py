@@ -180,6 +180,7 @@ class Companion:
         self._last_geo: tuple[float, np.ndarray] | None = None
         self._target_vel = np.full(3, np.nan)
         self._pending_msg = None
+        self._last_timesync = -math.inf
         self._tlog = None
         self._tracks_out = None
         self._video_out = None
@@ -382,7 +383,12 @@ class Companion:
 
     def _send_due(self, now: float, report=None) -> None:
         from mav.camera_protocol import TrackEntry
+        from mav.timesync import timesync_request
 
+        if not self.config.replay and now - self._last_timesync >= 1.0:
+            # TIMESYNC round trips give the store the autopilot clock where SYSTEM_TIME is absent
+            self._last_timesync = now
+            self._send(self.reporter.mav.timesync_encode(**timesync_request(now)), now)
         due = self.schedule.due(now)
         if not due:
             return
