@@ -1,0 +1,612 @@
+"""Camera-to-telemetry time offset (``latency_s``): a 1-D search that aligns image and telemetry motion.
+
+A frame stamped ``t_k`` was exposed at ``τ_k = t_k − δ`` (DESIGN.md §2, "Time"); ``δ`` = camera.yaml
+``latency_s``. The telemetry homography between two frames at a candidate offset δ is::
+
+    H_tel(δ) = telemetry_homography(pose(t_{k−1} − δ), pose(t_k − δ))        (previous → current px)
+
+and δ is the value that makes it agree best with what the images (or the detections) show.
+
+Observations (one per frame pair k−1 → k, a subsample of the frames)
+--------------------------------------------------------------------
+``image``       H_img (3, 3): the sparse-flow homography of the image fallback
+                (:class:`~dmtrack.geometry.image_cmc.ImageMotionEstimator`). Residuals on a grid of
+                G points x_g spread over the image::
+
+                    e_g(δ) = π(H_tel(δ) x_g) − π(H_img x_g)            (G, 2) px
+                    c(δ)   = min(median_g |e_g(δ)|², cap²)             px²
+
+``detections``  box centres P (M, 2) of frame k−1 and Q (M', 2) of frame k. Most boxes move with
+                the camera (static objects; the objects' own motion does not depend on δ), so::
+
+                    d_i(δ) = min_j |π(H_tel(δ) p_i) − q_j|             nearest-neighbour distance
+                    c(δ)   = mean_i min(d_i(δ)², gate²)                truncated quadratic, px²
+
+Cost over the pairs kept (``max_pairs``, a sliding window: the estimate follows slow changes)::
+
+    C(δ) = (1/n) Σ_p c_p(δ)
+
+Search
+------
+1. candidate grid ``δ_j ∈ [min_s, max_s]`` step ``step_s``; every pair's row ``c_p(δ_j)`` is
+   computed once, when the pair arrives;
+2. boxcar smoothing over ``smooth_s`` (trapezoid weights). Interpolating noisy telemetry samples
+   makes the noise part of ``c_p`` depend on where ``t − δ`` falls between two samples: a ripple
+   whose period is the sample interval. Frames and samples at fixed rates keep it in phase over
+   all pairs, so it would bias the minimum by several ms. A boxcar one period wide removes it and
+   leaves a parabola's minimum where it is (a symmetric kernel on ``a (δ − δ*)²`` adds a constant);
+3. least-squares parabola to the smoothed C within ``± fit_halfwidth_s`` of its minimum::
+
+       C(δ) ≈ C_min + a (δ − δ̂)²       a: curvature, px² / s²
+
+Confidence
+----------
+``sensitivity_px = √a · 10 ms`` — by how many pixels (RMS over the pairs) a 10 ms error moves the
+image: the signal. A hovering camera barely rotates between frames, so √a ≈ 0 and the offset is
+*unobservable* whatever the noise. ``stderr_s``: delete-one-block jackknife over ``jackknife_blocks``
+contiguous blocks of pairs, ``σ² = (B−1)/B Σ_b (δ̂_(b) − δ̄)²`` (model-free; covers correlated pairs).
+``confidence = 1 / (1 + (stderr_s / confidence_scale_s)²) · min(1, sensitivity_px / min_sensitivity_px)²``.
+``observable`` requires ``n ≥ min_pairs``, ``sensitivity_px ≥ min_sensitivity_px``,
+``stderr_s ≤ max_stderr_s`` and a minimum inside the searched range; otherwise ``value_s`` is None
+(the estimator does not invent a value) and ``reason`` says why.
+
+Cost: the provider is queried on a uniform time grid of step ``step_s`` (cached: consecutive frames'
+windows ``[t − max_s, t]`` overlap, so a frame costs ≈ (frame interval / step) new queries, not one per
+candidate); the camera attitude at ``t − δ_j`` is the normalised lerp of the two grid samples around
+it (2 ms apart: equal to slerp to 1e-8), positions linear; the 76 homographies of a pair are one
+batched numpy expression. See bench/bench_latency.py for ms per frame. No MAVLink here: poses come
+from a *pose provider* ``provider(unix_time) -> CameraPose | None`` (mav.telemetry.TelemetryStore).
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from dmtrack.geometry.homography import TelemetryHomography
+from dmtrack.geometry.rotations import quat_to_matrix
+
+log = logging.getLogger(__name__)
+
+__all__ = ["LatencyConfig", "LatencyEstimate", "LatencyEstimator", "KINDS"]
+
+KINDS = ("image", "detections")
+_MISSING = object()
+
+
+@dataclass(frozen=True)
+class LatencyConfig:
+    """Latency search settings (module docstring for the maths).
+
+    min_s, max_s          float  searched offsets, seconds (exposure = stamp − δ)
+    step_s                float  candidate grid step (every pair's row of costs is computed once)
+    smooth_s              float  boxcar width applied to C(δ) before the fit: a multiple of the telemetry
+                                 sample intervals (20 ms: 50 Hz gimbal, 100 Hz attitude) removes the ripple
+                                 that interpolating noisy samples puts on C with that period; 0 disables
+    fit_halfwidth_s       float  the parabola is fitted to the smoothed C within ± this of its minimum
+    image_every           int    image path: a pair starts every ``image_every`` frames (cost vs. data)
+    image_gap             int    image path: a pair spans this many frames (k−gap → k); the rotation
+                                 *change* over a longer baseline carries more signal than one frame's;
+                                 gap = every: each pair's last frame is the next one's first (poses reused)
+    det_every, det_gap    int    the same for detection pairs (objects' own motion grows with the gap)
+    max_pairs             int    sliding window of pairs kept (older ones are dropped: slow refinement)
+    min_pairs             int    fewer pairs → unobservable
+    grid                  (int, int)  image path: points per row / column of the comparison grid
+    grid_margin           float  image path: grid inset from the borders (fraction of width/height)
+    cap_px                float  image path: per-pair truncation of the median error (wrong H_img)
+    gate_px               float  detections path: nearest-neighbour truncation, px (0: 2 % of the image diagonal)
+    min_score             float  detections path: boxes with a lower score are ignored
+    min_boxes             int    detections path: fewer boxes in either frame → pair skipped
+    max_boxes             int    detections path: at most this many highest-score boxes per frame
+    min_sensitivity_mrad  float  RMS image motion per 10 ms error, as an angle (px / fx), below this →
+                                 unobservable (hover: the camera barely rotates)
+    max_stderr_s          float  jackknife standard error above this → unobservable
+    confidence_scale_s    float  stderr at which confidence is 0.5 (before the sensitivity factor)
+    jackknife_blocks      int    blocks of contiguous pairs for the jackknife
+    use_translation       bool   plane-induced H_tel (as the CMC source), else rotation only
+    """
+
+    min_s: float = 0.0
+    max_s: float = 0.150
+    step_s: float = 0.002
+    smooth_s: float = 0.020
+    fit_halfwidth_s: float = 0.006
+    image_every: int = 4
+    image_gap: int = 4
+    det_every: int = 2
+    det_gap: int = 2
+    max_pairs: int = 400
+    min_pairs: int = 15
+    grid: tuple = (6, 4)
+    grid_margin: float = 0.1
+    cap_px: float = 40.0
+    gate_px: float = 0.0
+    min_score: float = 0.3
+    min_boxes: int = 4
+    max_boxes: int = 200
+    min_sensitivity_mrad: float = 0.5
+    max_stderr_s: float = 0.004
+    confidence_scale_s: float = 0.002
+    jackknife_blocks: int = 8
+    use_translation: bool = True
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.min_s < self.max_s <= 2.0):
+            raise ValueError(f"LatencyConfig: need 0 <= min_s < max_s <= 2, got {self.min_s!r}, {self.max_s!r}")
+        if self.smooth_s < 0:
+            raise ValueError(f"LatencyConfig.smooth_s must be >= 0, got {self.smooth_s!r}")
+        for name in ("step_s", "fit_halfwidth_s", "cap_px", "min_sensitivity_px",
+                     "max_stderr_s", "confidence_scale_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"LatencyConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.fit_halfwidth_s < self.step_s:
+            raise ValueError("LatencyConfig.fit_halfwidth_s must be >= step_s (the parabola needs 3 samples)")
+        if not 1 <= self.image_gap <= self.image_every or not 1 <= self.det_gap <= self.det_every:
+            raise ValueError(f"LatencyConfig: need 1 <= image_gap <= image_every and 1 <= det_gap <= det_every, got "
+                             f"{self.image_gap}, {self.image_every}, {self.det_gap}, {self.det_every}")
+        for name in ("image_every", "det_every", "max_pairs", "min_pairs", "min_boxes", "max_boxes", "jackknife_blocks"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"LatencyConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if len(self.grid) != 2 or min(self.grid) < 2:
+            raise ValueError(f"LatencyConfig.grid must be (nx >= 2, ny >= 2), got {self.grid!r}")
+        if not 0 <= self.grid_margin < 0.5:
+            raise ValueError(f"LatencyConfig.grid_margin must be in [0, 0.5), got {self.grid_margin!r}")
+        if self.gate_px < 0:
+            raise ValueError(f"LatencyConfig.gate_px must be >= 0, got {self.gate_px!r}")
+
+
+@dataclass(frozen=True)
+class LatencyEstimate:
+    """The offset estimate.
+
+    value_s         float | None  δ̂ seconds (exposure = stamp − δ̂); None when not observable
+    confidence      float         [0, 1] (module docstring)
+    observable      bool
+    n               int           pairs used
+    kind            str           'image' | 'detections' | 'none'
+    stderr_s        float         jackknife standard error (inf when unknown)
+    sensitivity_px  float         RMS px moved by a 10 ms error (the signal)
+    sensitivity_mrad float        the same as an angle (sensitivity_px / fx), independent of the resolution
+    candidate_s     float | None  the cost minimum even when not observable (diagnostics only)
+    cost_min        float         C(δ̂), px²
+    reason          str           'ok' or why it is not observable
+    """
+
+    value_s: float | None
+    confidence: float
+    observable: bool
+    n: int
+    kind: str = "none"
+    stderr_s: float = math.inf
+    sensitivity_px: float = 0.0
+    sensitivity_mrad: float = 0.0
+    candidate_s: float | None = None
+    cost_min: float = math.nan
+    reason: str = "no pairs"
+
+    def describe(self) -> str:
+        """One line for logs and the run summary."""
+        if self.observable:
+            return (f"{1000 * self.value_s:.1f} ms ± {1000 * self.stderr_s:.1f} ms (confidence {self.confidence:.2f}, "
+                    f"{self.n} {self.kind} pairs, sensitivity {self.sensitivity_px:.2f} px = {self.sensitivity_mrad:.2f} mrad per 10 ms)")
+        cand = "" if self.candidate_s is None else f"; cost minimum at {1000 * self.candidate_s:.1f} ms"
+        return (f"unobservable ({self.reason}; confidence {self.confidence:.2f}, {self.n} {self.kind} pairs{cand})")
+
+
+@dataclass(frozen=True)
+class LatencyEstimate:
+    """The offset estimate.
+
+    value_s         float | None  δ̂ seconds (exposure = stamp − δ̂); None when not observable
+    confidence      float         [0, 1] (module docstring)
+    observable      bool
+    n               int           pairs used
+    kind            str           'image' | 'detections' | 'none'
+    stderr_s        float         jackknife standard error (inf when unknown)
+    sensitivity_px  float         RMS px moved by a 10 ms error (the signal)
+    sensitivity_mrad float        the same as an angle (sensitivity_px / fx), independent of the resolution
+    candidate_s     float | None  the cost minimum even when not observable (diagnostics only)
+    cost_min        float         C(δ̂), px²
+    reason          str           'ok' or why it is not observable
+    """
+
+    value_s: float | None
+    confidence: float
+    observable: bool
+    n: int
+    kind: str = "none"
+    stderr_s: float = math.inf
+    sensitivity_px: float = 0.0
+    sensitivity_mrad: float = 0.0
+    candidate_s: float | None = None
+    cost_min: float = math.nan
+    reason: str = "no pairs"
+
+    def describe(self) -> str:
+        """One line for logs and the run summary."""
+        if self.observable:
+            return (f"{1000 * self.value_s:.1f} ms ± {1000 * self.stderr_s:.1f} ms (confidence {self.confidence:.2f}, "
+                    f"{self.n} {self.kind} pairs, sensitivity {self.sensitivity_px:.2f} px = {self.sensitivity_mrad:.2f} mrad per 10 ms)")
+        cand = "" if self.candidate_s is None else f"; cost minimum at {1000 * self.candidate_s:.1f} ms"
+        return (f"unobservable ({self.reason}; confidence {self.confidence:.2f}, {self.n} {self.kind} pairs{cand})")
+
+
+@dataclass
+class _Pair:
+    t_prev: float
+    t_cur: float
+    kind: str
+    src: np.ndarray          # (G, 2) grid points or (M, 2) previous centres
+    dst: np.ndarray          # (G, 2) H_img grid points or (M', 2) current centres
+    row: np.ndarray          # (n_grid,) c_p on the candidate grid
+
+
+class LatencyEstimator:
+    """Online estimate of ``latency_s`` from image pairs or detection pairs (module docstring).
+
+    Parameters
+    ----------
+    pose_provider : callable(unix_time) -> CameraPose | None    (e.g. mav.telemetry.TelemetryStore)
+    camera : CameraModel   K, mount (or gimbal); detections are undistorted with it
+    config : LatencyConfig
+    image_config : ImageMotionConfig | None   for :meth:`add_frame` (the image fallback's settings)
+
+    Feed either frames (:meth:`add_frame` / :meth:`add_pair`) or detections
+    (:meth:`add_detections` / :meth:`add_detection_pair`), not both. :attr:`estimate` is recomputed
+    when pairs were added since the last read (cheap: the rows are cached).
+
+    Attributes
+    ----------
+    grid : (n_grid,) s        candidate offsets
+    pairs_seen : int          pairs offered (including skipped ones)
+    skipped : dict            reason → count of pairs not used
+    """
+
+    def __init__(self, pose_provider: Callable, camera, config: LatencyConfig = LatencyConfig(), image_config=None) -> None:
+        if pose_provider is None or not callable(pose_provider):
+            raise ValueError("LatencyEstimator needs a pose provider: a callable unix_time -> CameraPose | None")
+        if camera is None:
+            raise ValueError("LatencyEstimator needs a CameraModel")
+        self.provider = pose_provider
+        self.camera = camera
+        self.config = c = config
+        self._H = TelemetryHomography(camera, use_translation=c.use_translation)
+        n = int(math.floor((c.max_s - c.min_s) / c.step_s + 1e-9)) + 1
+        self.grid = c.min_s + c.step_s * np.arange(n)
+        self._kernel = _boxcar(c.smooth_s, c.step_s)
+        self._cache: dict = {}             # grid index i → camera state at i·step_s (see _sample)
+        self._pairs: deque[_Pair] = deque(maxlen=int(c.max_pairs))
+        self._kind: str | None = None
+        self._cached: LatencyEstimate | None = None
+        self.pairs_seen = 0
+        self.skipped: dict[str, int] = {}
+        gx, gy = c.grid
+        xs = np.linspace(c.grid_margin, 1 - c.grid_margin, gx) * camera.width
+        ys = np.linspace(c.grid_margin, 1 - c.grid_margin, gy) * camera.height
+        self._grid = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)          # (G, 2) px
+        self._gate = c.gate_px or 0.02 * math.hypot(camera.width, camera.height)
+        self._image_config = image_config
+        self._image = None                 # ImageMotionEstimator, made on the first add_frame
+        self._frames = 0
+        self._prev_time: float | None = None
+        self._prev_dets: tuple[float, np.ndarray] | None = None
+
+    # -- feeding ----------------------------------------------------------------------------------
+    @property
+    def kind(self) -> str:
+        return self._kind or "none"
+
+    def _set_kind(self, kind: str) -> None:
+        if self._kind is None:
+            self._kind = kind
+        elif self._kind != kind:
+            raise ValueError(f"LatencyEstimator: already fed {self._kind} pairs; use a second estimator for {kind}")
+
+    def _skip(self, why: str) -> bool:
+        self.skipped[why] = self.skipped.get(why, 0) + 1
+        return False
+
+    def add_frame(self, unix_time: float, gray) -> bool:
+        """A video frame (stamp, gray (H, W) uint8), every frame in order. A pair starts every
+        ``image_every`` frames and ends ``image_gap`` frames later, where the sparse-flow homography
+        between the two is measured and added. Returns True when a pair was added."""
+        c = self.config
+        if self._image is None:
+            from dmtrack.geometry.image_cmc import ImageMotionConfig, ImageMotionEstimator
+
+            self._image = ImageMotionEstimator(self._image_config or ImageMotionConfig(), self.camera)
+        f = self._frames
+        self._frames += 1
+        phase = f % c.image_every
+        if phase == 0 and self._prev_time is None:
+            self._image.push(gray)                       # anchor: the pair's first frame
+            self._prev_time = float(unix_time)
+            return False
+        if phase != c.image_gap % c.image_every or self._prev_time is None:
+            return False
+        t_prev, self._prev_time = self._prev_time, None
+        H = self._image.update(gray)
+        if c.image_gap == c.image_every:                     # this frame is the next pair's anchor too
+            self._prev_time = float(unix_time)
+        if H is None:
+            return self._skip(f"image: {self._image.last.reason}")
+        return self.add_pair(t_prev, unix_time, H)
+
+    def add_pair(self, t_prev: float, t_cur: float, H_img: np.ndarray) -> bool:
+        """An image homography (3, 3) measured between frames stamped t_prev and t_cur (undistorted px)."""
+        self._set_kind("image")
+        self.pairs_seen += 1
+        H_img = np.asarray(H_img, dtype=np.float64)
+        if H_img.shape != (3, 3) or not np.all(np.isfinite(H_img)):
+            raise ValueError(f"add_pair: H_img must be a finite (3, 3) array, got shape {H_img.shape}")
+        dst = _apply(H_img[None], self._grid)[0]                               # (G, 2)
+        return self._add(_Pair(float(t_prev), float(t_cur), "image", self._grid, dst, np.empty(0)))
+
+    def add_detections(self, unix_time: float, xyxy: np.ndarray, scores: np.ndarray | None = None) -> bool:
+        """One frame's boxes (M, 4) xyxy in image pixels (undistorted here when the camera has
+        ``dist``), every frame in order. A pair starts every ``det_every`` frames and ends
+        ``det_gap`` frames later. Returns True when a pair was added."""
+        c = self.config
+        f = self._frames
+        self._frames += 1
+        phase = f % c.det_every
+        start, end = phase == 0, phase == c.det_gap % c.det_every
+        if not (start or end):
+            return False
+        boxes = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4)
+        if scores is not None:
+            s = np.asarray(scores, dtype=np.float64).reshape(-1)
+            keep = s >= c.min_score
+            boxes, s = boxes[keep], s[keep]
+            if len(boxes) > c.max_boxes:
+                boxes = boxes[np.argsort(-s)[: c.max_boxes]]
+        centres = 0.5 * (boxes[:, :2] + boxes[:, 2:])                          # (M, 2)
+        if getattr(self.camera, "has_distortion", False) and len(centres):
+            centres = self.camera.undistort_pixels(centres)
+        added = False
+        if end and self._prev_dets is not None:
+            (t0, P), self._prev_dets = self._prev_dets, None
+            added = self.add_detection_pair(t0, P, unix_time, centres)
+        if start:
+            self._prev_dets = (float(unix_time), centres)
+        return added
+
+    def add_detection_pair(self, t_prev: float, centres_prev: np.ndarray, t_cur: float, centres_cur: np.ndarray) -> bool:
+        """Box centres (M, 2) / (M', 2) (undistorted px) of two consecutive frames."""
+        self._set_kind("detections")
+        self.pairs_seen += 1
+        P = np.asarray(centres_prev, dtype=np.float64).reshape(-1, 2)
+        Q = np.asarray(centres_cur, dtype=np.float64).reshape(-1, 2)
+        if min(len(P), len(Q)) < self.config.min_boxes:
+            return self._skip("too few boxes")
+        return self._add(_Pair(float(t_prev), float(t_cur), "detections", P, Q, np.empty(0)))
+
+    def _add(self, pair: _Pair) -> bool:
+        row = self._rows(pair)
+        if row is None:
+            return self._skip("no telemetry pose")
+        pair.row = row
+        self._pairs.append(pair)
+        self._cached = None
+        return True
+
+    # -- cost -------------------------------------------------------------------------------------
+    def _sample(self, i: int):
+        """Camera state at grid time i·step_s: (q_ned_cam (4,), c (3,) | None, height | None, frame) or None."""
+        hit = self._cache.get(i, _MISSING)
+        if hit is not _MISSING:
+            return hit
+        pose = self.provider(i * self.config.step_s)
+        val = None
+        if pose is not None:
+            R = self._H.camera_rotation(pose)                                  # R_ned_cam (3, 3)
+            c = None if pose.position_ned is None else np.asarray(pose.position_ned, dtype=np.float64)
+            val = (_quat(R), c, pose.height_agl, pose.position_frame)
+        if len(self._cache) > 4096:                                            # offline runs go forward in time
+            lo = i - int(round(2.0 / self.config.step_s)) - len(self.grid)
+            self._cache = {k: v for k, v in self._cache.items() if k >= lo}
+        self._cache[i] = val
+        return val
+
+    def _states(self, t: float):
+        """Camera states at t − δ_j for every candidate: q (n, 4), c (n, 3), h (n,), translation ok (n,),
+        interpolated between the cached grid samples (nlerp; the grid is the candidates' step)."""
+        step = self.config.step_s
+        x = (t - self.grid) / step                                             # (n,) grid coordinates
+        i0 = np.floor(x).astype(np.int64)
+        a = x - i0
+        lo, hi = int(i0.min()), int(i0.max()) + 1
+        samples = [self._sample(i) for i in range(lo, hi + 1)]
+        if any(v is None for v in samples):
+            return None
+        Q = np.array([v[0] for v in samples])                                  # (S, 4)
+        has_pos = all(v[1] is not None and v[2] is not None for v in samples) and len({v[3] for v in samples}) == 1
+        k0 = i0 - lo
+        q0, q1 = Q[k0], Q[k0 + 1]
+        q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)   # shortest arc
+        q = (1 - a)[:, None] * q0 + a[:, None] * q1
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        if not has_pos:
+            return q, None, None, samples[0][3]
+        C = np.array([v[1] for v in samples])
+        Hh = np.array([float(v[2]) for v in samples])
+        c = (1 - a)[:, None] * C[k0] + a[:, None] * C[k0 + 1]
+        h = (1 - a) * Hh[k0] + a * Hh[k0 + 1]
+        return q, c, h, samples[0][3]
+
+    def homographies(self, t_prev: float, t_cur: float) -> np.ndarray | None:
+        """H_tel(δ_j) (n, 3, 3) for every candidate, or None when a pose is missing.
+
+        Same maths as :class:`~dmtrack.geometry.homography.TelemetryHomography`, batched over δ::
+
+            R = R_c2ᵀ R_c1,  t = R_c2ᵀ (c1 − c2),  n = −R_c1ᵀ e_d,  H = K (R − t nᵀ / h1) K⁻¹
+        """
+        s0 = self._states(t_prev)
+        s1 = self._states(t_cur) if s0 is not None else None
+        if s1 is None:
+            return None
+        R1 = quat_to_matrix(s0[0])                                             # (n, 3, 3) R_ned_c1
+        R2 = quat_to_matrix(s1[0])
+        M = np.einsum("nji,njk->nik", R2, R1)                                  # R2ᵀ R1
+        if (self.config.use_translation and s0[1] is not None and s1[1] is not None and s0[3] == s1[3]):
+            ok = s0[2] >= self._H.min_height_m                                 # (n,)
+            tr = np.einsum("nji,nj->ni", R2, s0[1] - s1[1])                    # R2ᵀ (c1 − c2)
+            nrm = -R1[:, 2, :]                                                 # world up in camera 1
+            d = np.where(ok, s0[2], 1.0)
+            M = M - np.where(ok[:, None, None], tr[:, :, None] * nrm[:, None, :] / d[:, None, None], 0.0)
+        Hs = self._H.K @ M @ self._H.K_inv
+        return Hs / Hs[:, 2:3, 2:3]
+
+    def _rows(self, pair: _Pair) -> np.ndarray | None:
+        """c_p(δ_j) (n_grid,) on the candidate grid, or None when a pose is missing."""
+        Hs = self.homographies(pair.t_prev, pair.t_cur)
+        if Hs is None:
+            return None
+        warped = _apply(Hs, pair.src)                                          # (n, P, 2)
+        if pair.kind == "image":
+            e2 = np.sum((warped - pair.dst[None]) ** 2, axis=2)                # (n, G) |e_g|²
+            return np.minimum(np.median(e2, axis=1), self.config.cap_px ** 2)
+        from scipy.spatial import cKDTree
+
+        n, m = warped.shape[:2]
+        d, _ = cKDTree(pair.dst).query(warped.reshape(-1, 2), k=1, distance_upper_bound=self._gate)
+        d2 = np.minimum(d.reshape(n, m) ** 2, self._gate ** 2)                 # (n, M) nearest neighbour², truncated
+        return d2.mean(axis=1)
+
+    # -- estimate ---------------------------------------------------------------------------------
+    @property
+    def n_pairs(self) -> int:
+        return len(self._pairs)
+
+    def cost_curve(self, smoothed: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(δ (n_grid,), C(δ) (n_grid,)): the mean cost over the pairs kept (diagnostics, plots)."""
+        if not self._pairs:
+            return self.grid.copy(), np.full(len(self.grid), np.nan)
+        C = np.mean([p.row for p in self._pairs], axis=0)
+        return self.grid.copy(), (_smooth(C, self._kernel) if smoothed else C)
+
+    @property
+    def estimate(self) -> LatencyEstimate:
+        """The current :class:`LatencyEstimate` over the pairs kept."""
+        if self._cached is None:
+            self._cached = self._estimate()
+        return self._cached
+
+    def _fit(self, C: np.ndarray) -> tuple[float, float, float, bool]:
+        return _parabola_min(self.grid, _smooth(C, self._kernel), self.config.fit_halfwidth_s)
+
+    def _estimate(self) -> LatencyEstimate:
+        c = self.config
+        n = len(self._pairs)
+        kind = self.kind
+        if n == 0:
+            return LatencyEstimate(None, 0.0, False, 0, kind, reason="no pairs")
+        F = np.array([p.row for p in self._pairs])                              # (n, n_grid)
+        value, a, cmin, interior = self._fit(F.mean(axis=0))
+        sens = math.sqrt(max(a, 0.0)) * 0.010                                  # RMS px per 10 ms
+        sens_mrad = 1000.0 * sens / self._H.K[0, 0]                            # the same as an angle
+        # delete-one-block jackknife over contiguous blocks of pairs
+        B = min(c.jackknife_blocks, n)
+        stderr = math.inf
+        if B >= 2:
+            blocks = np.array_split(np.arange(n), B)
+            total = F.sum(axis=0)
+            vals = np.array([self._fit((total - F[b].sum(axis=0)) / (n - len(b)))[0] for b in blocks])
+            stderr = float(math.sqrt((B - 1) / B * np.sum((vals - vals.mean()) ** 2)))
+        conf = 1.0 / (1.0 + (stderr / c.confidence_scale_s) ** 2) * min(1.0, sens_mrad / c.min_sensitivity_mrad) ** 2
+        if n < c.min_pairs:
+            reason = f"only {n} pairs (< {c.min_pairs})"
+        elif sens_mrad < c.min_sensitivity_mrad:
+            reason = (f"the camera barely rotates: a 10 ms error moves the image {sens:.2f} px = {sens_mrad:.2f} mrad "
+                      f"(< {c.min_sensitivity_mrad} mrad), e.g. hovering")
+        elif not interior:
+            reason = f"cost minimum at the edge of the searched range [{1000 * c.min_s:.0f}, {1000 * c.max_s:.0f}] ms"
+        elif not stderr <= c.max_stderr_s:
+            reason = f"standard error {1000 * stderr:.1f} ms > {1000 * c.max_stderr_s:.1f} ms"
+        else:
+            reason = "ok"
+        ok = reason == "ok"
+        return LatencyEstimate(
+            value_s=float(value) if ok else None, confidence=float(conf if ok else min(conf, 0.2)), observable=ok,
+            n=n, kind=kind, stderr_s=stderr, sensitivity_px=sens, sensitivity_mrad=sens_mrad, candidate_s=float(value), cost_min=float(cmin),
+            reason=reason,
+        )
+
+    def summary(self) -> dict:
+        """The estimate and the pair counts, for a run summary (JSON-friendly)."""
+        e = self.estimate
+        return {"kind": e.kind, "value_s": e.value_s, "confidence": e.confidence, "observable": e.observable,
+                "pairs": e.n, "pairs_seen": self.pairs_seen, "skipped": dict(self.skipped), "stderr_s": e.stderr_s,
+                "sensitivity_px": e.sensitivity_px, "sensitivity_mrad": e.sensitivity_mrad, "candidate_s": e.candidate_s, "reason": e.reason}
+
+
+def _apply(Hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Points (P, 2) through homographies (n, 3, 3) → (n, P, 2)."""
+    ph = np.concatenate([pts, np.ones((len(pts), 1))], axis=1)                 # (P, 3)
+    q = np.einsum("nij,pj->npi", Hs, ph)                                       # (n, P, 3)
+    return q[..., :2] / q[..., 2:3]
+
+
+def _quat(R: np.ndarray) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of one rotation matrix (Shepperd's method in plain math; = rotations.matrix_to_quat
+    up to sign, ≈ 10× faster for one matrix)."""
+    m00, m01, m02 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
+    m10, m11, m12 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
+    m20, m21, m22 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    tr = m00 + m11 + m22
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        return 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    if m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        return (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    if m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        return (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+    return (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+
+
+def _boxcar(width_s: float, step_s: float) -> np.ndarray:
+    """Trapezoid weights (K,) of a boxcar ``width_s`` wide on a grid of ``step_s`` (sum 1)."""
+    m = int(round(width_s / step_s / 2))
+    if m < 1:
+        return np.ones(1)
+    w = np.ones(2 * m + 1)
+    w[0] = w[-1] = 0.5
+    return w / w.sum()
+
+
+def _smooth(C: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """C (n,) convolved with a symmetric kernel, the ends padded with the end values."""
+    m = len(kernel) // 2
+    if m == 0:
+        return C
+    padded = np.concatenate([np.full(m, C[0]), C, np.full(m, C[-1])])
+    return np.convolve(padded, kernel, mode="valid")
+
+
+def _parabola_min(deltas: np.ndarray, C: np.ndarray, halfwidth: float) -> tuple[float, float, float, bool]:
+    """Least-squares parabola C ≈ C_min + a (δ − δ̂)² to the samples within ± halfwidth of argmin C.
+
+    Returns (δ̂, a px²/s², C_min, interior): δ̂ is clamped to the samples used; interior is False
+    when the minimum is at either end of ``deltas`` or the fit is not convex.
+    """
+    j = int(np.argmin(C))
+    n = len(C)
+    interior = 0 < j < n - 1
+    sel = np.flatnonzero(np.abs(deltas - deltas[j]) <= halfwidth + 1e-12)
+    if len(sel) < 3:
+        lo = min(max(j - 1, 0), n - 3)
+        sel = np.arange(lo, lo + 3)
+    x = deltas[sel] - deltas[j]
+    A = np.stack([x * x, x, np.ones_like(x)], axis=1)
+    (qa, qb, qc), *_ = np.linalg.lstsq(A, C[sel], rcond=None)
+    if qa <= 0:
+        return float(deltas[j]), 0.0, float(C[j]), False
+    xm = float(np.clip(-qb / (2 * qa), x.min(), x.max()))
+    return float(deltas[j] + xm), float(qa), float(qc - qb * qb / (4 * qa)), interior
