@@ -1,0 +1,236 @@
+"""Offline tracking of saved detections with camera-motion compensation (``dmtrack track --tlog ...``).
+
+Inputs (already loaded by the caller; :mod:`companion.cli.track` turns bad files into one-line errors):
+a detection table, a tracker, the camera model, a pose provider over the tlog's TelemetryStore, the
+frame stamps (frames.csv) and/or a video. Per frame::
+
+    t_k            frame stamp (frames.csv, else the video's PTS anchored at --video-start / creation_time)
+    H_k, source    cmc.motion_for_frame(k, t_k, gray_k)         telemetry | image | none (counted)
+    tracks         tracker.update(dets_k, frame_time=t_k, camera_motion=H_k)
+
+The capture latency (exposure = t_k − latency_s, DESIGN.md §2 "Time") is resolved once before the
+tracking pass (:func:`resolve_latency`): a given value, camera.yaml's ``latency_s``, or estimated by
+:class:`dmtrack.geometry.latency.LatencyEstimator` — from the video (image path, one decoding pass)
+when one is given, else from the detections themselves. An unobservable estimate (hover) falls back
+to camera.yaml's value, else 0, with a warning.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = ["LatencyChoice", "OfflineError", "resolve_latency", "estimate_latency", "track_offline", "frame_rate_of"]
+
+
+class OfflineError(RuntimeError):
+    """An input problem found while running (the CLI turns it into CliError)."""
+
+
+@dataclass
+class LatencyChoice:
+    """The latency used and where it came from.
+
+    value_s   float                   exposure = stamp − value_s
+    source    str                     '--latency', 'camera.yaml', 'estimated (video)', 'estimated (detections)',
+                                      'assumed 0 (…)', 'camera.yaml (estimate unobservable)'
+    estimate  LatencyEstimate | None  when an estimation ran
+    seconds   float                   wall time of the estimation
+    frames    int                     frames fed to the estimator
+    """
+
+    value_s: float
+    source: str
+    estimate: object | None = None
+    seconds: float = 0.0
+    frames: int = 0
+
+    def describe(self) -> str:
+        s = f"{1000 * self.value_s:.1f} ms ({self.source})"
+        if self.estimate is not None:
+            s += f"; estimate: {self.estimate.describe()}"
+            if self.frames:
+                s += f"; {1000 * self.seconds / self.frames:.2f} ms/frame over {self.frames} frames"
+        return s
+
+
+def frame_rate_of(times: np.ndarray) -> float | None:
+    """Frames per second from stamps (N,): 1 / median interval (None when unknown)."""
+    if times is None or len(times) < 2:
+        return None
+    dt = np.diff(np.asarray(times, dtype=np.float64))
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if len(dt) else None
+
+
+def _video_source(video, frame_times, video_start):
+    from companion.sources import FileSource
+
+    return FileSource(video, frame_times=frame_times, video_start=video_start)
+
+
+def estimate_latency(provider, camera, *, table=None, num_frames: int = 0, frame_times=None, video=None,
+                     video_start=None, config=None, image_config=None):
+    """Run a LatencyEstimator over a whole recording; returns (estimate, kind, seconds, frames).
+
+    With ``video``: its frames (image path). Otherwise the detection ``table`` with ``frame_times``
+    (N,) (detections path).
+    """
+    from dmtrack.geometry.latency import LatencyConfig, LatencyEstimator
+
+    est = LatencyEstimator(provider, camera, config or LatencyConfig(), image_config=image_config)
+    t0 = time.perf_counter()
+    n = 0
+    if video is not None:
+        with _video_source(video, frame_times, video_start) as src:
+            for fr in src:
+                est.add_frame(fr.time, fr.gray)
+                n += 1
+        kind = "video"
+    else:
+        if table is None or frame_times is None:
+            raise ValueError("estimate_latency: detections need frame_times")
+        for f, d in table.by_frame(num_frames):
+            if f > len(frame_times):
+                break
+            est.add_detections(float(frame_times[f - 1]), d.xyxy, d.scores)
+            n += 1
+        kind = "detections"
+    seconds = time.perf_counter() - t0
+    e = est.estimate
+    log.info("capture latency estimated from the %s: %s (%d frames, %.2f s)", kind, e.describe(), n, seconds)
+    return e, kind, seconds, n
+
+
+def resolve_latency(latency, camera, provider, **estimate_kw) -> LatencyChoice:
+    """``latency``: a number (seconds), 'auto', or None (camera.yaml's latency_s, else auto)."""
+    if latency is not None and latency != "auto":
+        return LatencyChoice(float(latency), "--latency")
+    if latency is None and camera.latency_s is not None:
+        return LatencyChoice(float(camera.latency_s), "camera.yaml")
+    e, kind, seconds, n = estimate_latency(provider, camera, **estimate_kw)
+    if e.observable:
+        return LatencyChoice(float(e.value_s), f"estimated ({kind})", e, seconds, n)
+    if camera.latency_s is not None:
+        log.warning("capture latency: the estimate is unobservable (%s); using camera.yaml latency_s = %.3f s",
+                    e.reason, camera.latency_s)
+        return LatencyChoice(float(camera.latency_s), "camera.yaml (estimate unobservable)", e, seconds, n)
+    log.warning("capture latency: the estimate is unobservable (%s) and camera.yaml has no latency_s; assumed 0 s",
+                e.reason)
+    return LatencyChoice(0.0, "assumed 0 (estimate unobservable, no latency_s in camera.yaml)", e, seconds, n)
+
+
+@dataclass
+class OfflineSummary:
+    """What one offline run did (the CLI prints it)."""
+
+    frames: int = 0
+    tracks: int = 0
+    rows: int = 0
+    cmc_name: str = "none"
+    cmc_counts: dict = field(default_factory=dict)
+    cmc_reasons: dict = field(default_factory=dict)
+    cmc_ms_per_frame: float = 0.0
+    tracker_ms_per_frame: float = 0.0
+    decode_ms_per_frame: float = 0.0
+    latency: LatencyChoice | None = None
+    wall_s: float = 0.0
+    time_source: str = ""
+
+
+def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "none", camera=None, provider=None,
+                  frame_times=None, video=None, video_start=None, latency=None, latency_config=None,
+                  image_config=None, progress=None) -> OfflineSummary:
+    """Track every frame 1..num_frames with camera-motion compensation (module docstring).
+
+    table       FrameTable of detections (image pixels; undistorted here when the camera has ``dist``)
+    tracker     dmtrack.Tracker; writer: MotResultWriter (boxes are distorted back for output)
+    cmc_name    'auto' | 'telemetry' | 'image' | 'none'
+    provider    pose provider (``provider(t) -> CameraPose | None``), needed by telemetry/auto
+    frame_times (N,) UNIX s of frames 1..N, or None (then from the video's PTS)
+    video       path of the video (image CMC, auto fallback, latency from the images)
+    latency     seconds | 'auto' | None: see resolve_latency (ignored when no telemetry is used)
+    progress    optional callable(frame) per frame
+    """
+    from dmtrack.geometry.cmc import make_cmc_source
+
+    started = time.perf_counter()
+    summary = OfflineSummary(cmc_name=cmc_name)
+    uses_telemetry = cmc_name in ("telemetry", "auto") and provider is not None
+    if uses_telemetry:
+        summary.latency = resolve_latency(
+            latency, camera, provider, table=table, num_frames=num_frames, frame_times=frame_times, video=video,
+            video_start=video_start, config=latency_config, image_config=image_config)
+    cmc = make_cmc_source(cmc_name, pose_provider=provider if uses_telemetry else None, camera=camera,
+                          latency_s=summary.latency.value_s if summary.latency else None, image_config=image_config)
+    distorted = camera is not None and camera.has_distortion
+    if distorted:
+        from companion.detectors import distort_boxes, undistort_detections
+
+    src = None
+    need_gray = video is not None and cmc_name in ("image", "auto")
+    if video is not None:
+        src = _video_source(video, frame_times, video_start)
+        summary.time_source = src.time_source
+    else:
+        summary.time_source = "frames.csv"
+    pending = None          # the next decoded video frame not yet used
+    cmc_s = trk_s = dec_s = 0.0
+    try:
+        for frame, dets in table.by_frame(num_frames):
+            t, gray = None, None
+            if src is not None:
+                t0 = time.perf_counter()
+                while pending is None or pending.index < frame:
+                    pending = src.read()
+                    if pending is None:
+                        break
+                if pending is not None and pending.index == frame:
+                    t = pending.time
+                    if need_gray:
+                        gray = pending.gray
+                dec_s += time.perf_counter() - t0
+            if frame_times is not None:
+                t = float(frame_times[frame - 1])
+            if t is None:
+                if src is not None and pending is None and frame_times is None:
+                    raise OfflineError(f"{video}: the video ended at frame {src.stats.frames} but the detections go on "
+                                       f"to frame {num_frames}; give --frame-times FRAMES.csv")
+                H = None            # a frame the video lacks (corrupt): no time, no compensation
+                cmc.reset()
+            else:
+                t0 = time.perf_counter()
+                H, _ = cmc.motion_for_frame(frame, t, gray)
+                cmc_s += time.perf_counter() - t0
+            if distorted:
+                dets = undistort_detections(dets, camera)
+            t0 = time.perf_counter()
+            tracks = tracker.update(dets, frame_time=t, camera_motion=H)
+            trk_s += time.perf_counter() - t0
+            if distorted and tracks:
+                boxes = distort_boxes(np.array([tr.xyxy for tr in tracks]), camera)
+                tracks = [replace(tr, xyxy=b) for tr, b in zip(tracks, boxes)]
+            writer.write_frame(frame, tracks)
+            summary.frames += 1
+            if progress is not None:
+                progress(frame)
+    finally:
+        if src is not None:
+            src.close()
+    n = max(summary.frames, 1)
+    summary.tracks = tracker.tracks_created
+    summary.rows = writer.rows_written
+    summary.cmc_counts = dict(cmc.counts)
+    summary.cmc_reasons = dict(cmc.reasons)
+    summary.cmc_ms_per_frame = 1000 * cmc_s / n
+    summary.tracker_ms_per_frame = 1000 * trk_s / n
+    summary.decode_ms_per_frame = 1000 * dec_s / n
+    summary.wall_s = time.perf_counter() - started
+    if summary.latency is not None:
+        log.info("capture latency used: %s", summary.latency.describe())
+    return summary
