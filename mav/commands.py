@@ -13,7 +13,9 @@ Rules, in the order they are applied to each command message (``handle(msg, now)
    no ACK, ``ignored_broadcast``. Broadcasts of commands we handle are answered like direct ones.
 5. Rate limit, a token bucket on the run's clock: beyond ``drop_factor × rate_limit_hz`` the
    command is dropped silently (``dropped``); beyond ``rate_limit_hz`` it is answered
-   TEMPORARILY_REJECTED (``rate_limited``).
+   TEMPORARILY_REJECTED (``rate_limited``). Each allowed sender (sysid, compid) has its own
+   buckets; every sender that is not allowed shares one, so a flood from anyone in radio range
+   never rate-limits the operator's commands (a STOP included).
 6. Sender not in ``allowed_senders`` → DENIED (reason SENDER_NOT_ALLOWED).
 7. Unknown command id → UNSUPPORTED.
 8. Parameters NaN / ±inf / out of range → DENIED (reason PARAM_NOT_FINITE / PARAM_OUT_OF_RANGE).
@@ -325,8 +327,7 @@ class CommandHandler:
         self.signing = signing
         self.mav = mavlink.MAVLink(None, srcSystem=config.sysid, srcComponent=config.compid)
         self.counters: Counter = Counter({k: 0 for k in COUNTERS})
-        self._bucket = TokenBucket(config.rate_limit_hz, config.rate_burst)
-        self._drop_bucket = TokenBucket(config.rate_limit_hz * config.drop_factor, config.rate_burst * config.drop_factor)
+        self._buckets: dict[tuple[int, int] | None, tuple[TokenBucket, TokenBucket]] = {}
         self._events: list[Event] = []
         self._pending: dict[int, _Pending] = {}
         self._tokens = count(1)
@@ -361,18 +362,18 @@ class CommandHandler:
         if broadcast and cmd not in self._dispatch:
             self.counters["ignored_broadcast"] += 1
             return []
-        if not self._drop_bucket.take(now):
+        allowed = c.allowed_senders is None or any(s == src[0] and (k is None or k == src[1]) for s, k in c.allowed_senders)
+        bucket, drop_bucket = self._buckets_for(src if allowed else None)
+        if not drop_bucket.take(now):
             self.counters["dropped"] += 1
             n = self.counters["dropped"]
             if n in (1, 100) or n % 10000 == 0:
                 log.warning("commands: %d dropped unanswered (beyond %.0f/s)", n, c.rate_limit_hz * c.drop_factor)
             return []
-        if not self._bucket.take(now):
+        if not bucket.take(now):
             self.counters["rate_limited"] += 1
             return [self._ack(cmd, TEMPORARILY_REJECTED, src, Reason.RATE_LIMITED)]
-        if c.allowed_senders is not None and not any(
-            s == src[0] and (k is None or k == src[1]) for s, k in c.allowed_senders
-        ):
+        if not allowed:
             self.counters["denied"] += 1
             log.info("command %d from %d/%d denied: sender not allowed", cmd, *src)
             return [self._ack(cmd, DENIED, src, Reason.SENDER_NOT_ALLOWED)]
@@ -397,6 +398,19 @@ class CommandHandler:
         if outcome.event is not None:
             self._events.append(outcome.event)
         return [self._count_ack(cmd, outcome.result, src, outcome.reason)]
+
+    _MAX_BUCKETS = 256    # allowed_senders=None (anyone): beyond this many senders they share one
+
+    def _buckets_for(self, key: tuple[int, int] | None) -> tuple[TokenBucket, TokenBucket]:
+        """(answer bucket, drop bucket) of a sender; ``None`` = the one shared by senders not allowed."""
+        if key not in self._buckets and len(self._buckets) >= self._MAX_BUCKETS:
+            key = None
+        b = self._buckets.get(key)
+        if b is None:
+            c = self.config
+            b = self._buckets[key] = (TokenBucket(c.rate_limit_hz, c.rate_burst),
+                                      TokenBucket(c.rate_limit_hz * c.drop_factor, c.rate_burst * c.drop_factor))
+        return b
 
     def events(self) -> list[Event]:
         """Events since the last call (Select only when there is no resolver), oldest first."""

@@ -179,7 +179,8 @@ class MavLink:
     Attributes
     ----------
     spec : LinkSpec
-    stats : Counter    'messages', 'bad_data', 'reconnects', 'open_failures', 'send_failures'
+    stats : Counter    'messages', 'bad_data', 'reconnects', 'open_failures', 'send_failures',
+                       'lost' (transport failures), 'silences' (times ``link_ok`` went False)
     eof : bool         replay reached the end of the file
 
     ``mav`` is the current connection's MAVLink encoder (``link.mav.heartbeat_send(...)``); it is
@@ -268,6 +269,7 @@ class MavLink:
 
     def _drop(self, why: str) -> None:
         if self._conn is not None:
+            self.stats["lost"] += 1
             log.warning("link %s: lost (%s); reconnecting every %.1f s", self.spec.url, why, self.config.reconnect_interval_s)
             try:
                 self._conn.close()
@@ -358,6 +360,7 @@ class MavLink:
         last = self._last_rx if self._last_rx is not None else self._opened_at
         if self._link_ok and now - last > self.config.link_timeout_s:
             self._link_ok = False
+            self.stats["silences"] += 1
             log.warning("link %s: no message for %.1f s", self.spec.url, now - last)
         if self.spec.is_stream and self.config.silence_reopen_s > 0 and now - last > self.config.silence_reopen_s:
             self._drop(f"silent for {now - last:.1f} s")
