@@ -45,8 +45,9 @@ Confidence
 image: the signal. A hovering camera barely rotates between frames, so √a ≈ 0 and the offset is
 *unobservable* whatever the noise. ``stderr_s``: delete-one-block jackknife over ``jackknife_blocks``
 contiguous blocks of pairs, ``σ² = (B−1)/B Σ_b (δ̂_(b) − δ̄)²`` (model-free; covers correlated pairs).
-``confidence = 1 / (1 + (stderr_s / confidence_scale_s)²) · min(1, sensitivity_px / min_sensitivity_px)²``.
-``observable`` requires ``n ≥ min_pairs``, ``sensitivity_px ≥ min_sensitivity_px``,
+``confidence = 1 / (1 + (stderr_s / confidence_scale_s)²) · min(1, sensitivity_mrad / min_sensitivity_mrad)²``
+(``sensitivity_mrad = sensitivity_px / fx``: independent of the resolution).
+``observable`` requires ``n ≥ min_pairs``, ``sensitivity_mrad ≥ min_sensitivity_mrad``,
 ``stderr_s ≤ max_stderr_s`` and a minimum inside the searched range; otherwise ``value_s`` is None
 (the estimator does not invent a value) and ``reason`` says why.
 
@@ -107,6 +108,8 @@ class LatencyConfig:
     max_stderr_s          float  jackknife standard error above this → unobservable
     confidence_scale_s    float  stderr at which confidence is 0.5 (before the sensitivity factor)
     jackknife_blocks      int    blocks of contiguous pairs for the jackknife
+    jackknife_window_s    float  each leave-one-block-out minimum is searched within ± this of the full one
+                                 (the local precision; one odd block must not jump to another valley)
     use_translation       bool   plane-induced H_tel (as the CMC source), else rotation only
     """
 
@@ -126,12 +129,13 @@ class LatencyConfig:
     cap_px: float = 40.0
     gate_px: float = 0.0
     min_score: float = 0.3
-    min_boxes: int = 4
+    min_boxes: int = 3
     max_boxes: int = 200
     min_sensitivity_mrad: float = 0.5
     max_stderr_s: float = 0.004
     confidence_scale_s: float = 0.002
     jackknife_blocks: int = 8
+    jackknife_window_s: float = 0.025
     use_translation: bool = True
 
     def __post_init__(self) -> None:
@@ -139,7 +143,7 @@ class LatencyConfig:
             raise ValueError(f"LatencyConfig: need 0 <= min_s < max_s <= 2, got {self.min_s!r}, {self.max_s!r}")
         if self.smooth_s < 0:
             raise ValueError(f"LatencyConfig.smooth_s must be >= 0, got {self.smooth_s!r}")
-        for name in ("step_s", "fit_halfwidth_s", "cap_px", "min_sensitivity_px",
+        for name in ("step_s", "fit_halfwidth_s", "cap_px", "min_sensitivity_mrad",
                      "max_stderr_s", "confidence_scale_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LatencyConfig.{name} must be > 0, got {getattr(self, name)!r}")
@@ -157,44 +161,6 @@ class LatencyConfig:
             raise ValueError(f"LatencyConfig.grid_margin must be in [0, 0.5), got {self.grid_margin!r}")
         if self.gate_px < 0:
             raise ValueError(f"LatencyConfig.gate_px must be >= 0, got {self.gate_px!r}")
-
-
-@dataclass(frozen=True)
-class LatencyEstimate:
-    """The offset estimate.
-
-    value_s         float | None  δ̂ seconds (exposure = stamp − δ̂); None when not observable
-    confidence      float         [0, 1] (module docstring)
-    observable      bool
-    n               int           pairs used
-    kind            str           'image' | 'detections' | 'none'
-    stderr_s        float         jackknife standard error (inf when unknown)
-    sensitivity_px  float         RMS px moved by a 10 ms error (the signal)
-    sensitivity_mrad float        the same as an angle (sensitivity_px / fx), independent of the resolution
-    candidate_s     float | None  the cost minimum even when not observable (diagnostics only)
-    cost_min        float         C(δ̂), px²
-    reason          str           'ok' or why it is not observable
-    """
-
-    value_s: float | None
-    confidence: float
-    observable: bool
-    n: int
-    kind: str = "none"
-    stderr_s: float = math.inf
-    sensitivity_px: float = 0.0
-    sensitivity_mrad: float = 0.0
-    candidate_s: float | None = None
-    cost_min: float = math.nan
-    reason: str = "no pairs"
-
-    def describe(self) -> str:
-        """One line for logs and the run summary."""
-        if self.observable:
-            return (f"{1000 * self.value_s:.1f} ms ± {1000 * self.stderr_s:.1f} ms (confidence {self.confidence:.2f}, "
-                    f"{self.n} {self.kind} pairs, sensitivity {self.sensitivity_px:.2f} px = {self.sensitivity_mrad:.2f} mrad per 10 ms)")
-        cand = "" if self.candidate_s is None else f"; cost minimum at {1000 * self.candidate_s:.1f} ms"
-        return (f"unobservable ({self.reason}; confidence {self.confidence:.2f}, {self.n} {self.kind} pairs{cand})")
 
 
 @dataclass(frozen=True)
@@ -496,8 +462,11 @@ class LatencyEstimator:
             self._cached = self._estimate()
         return self._cached
 
-    def _fit(self, C: np.ndarray) -> tuple[float, float, float, bool]:
-        return _parabola_min(self.grid, _smooth(C, self._kernel), self.config.fit_halfwidth_s)
+    def _fit(self, C: np.ndarray, near: float | None = None) -> tuple[float, float, float, bool]:
+        Cs = _smooth(C, self._kernel)
+        if near is not None:   # the jackknife: the local minimum within ± jackknife_window_s of the full estimate
+            Cs = np.where(np.abs(self.grid - near) <= self.config.jackknife_window_s, Cs, np.inf)
+        return _parabola_min(self.grid, Cs, self.config.fit_halfwidth_s)
 
     def _estimate(self) -> LatencyEstimate:
         c = self.config
@@ -515,7 +484,7 @@ class LatencyEstimator:
         if B >= 2:
             blocks = np.array_split(np.arange(n), B)
             total = F.sum(axis=0)
-            vals = np.array([self._fit((total - F[b].sum(axis=0)) / (n - len(b)))[0] for b in blocks])
+            vals = np.array([self._fit((total - F[b].sum(axis=0)) / (n - len(b)), near=value)[0] for b in blocks])
             stderr = float(math.sqrt((B - 1) / B * np.sum((vals - vals.mean()) ** 2)))
         conf = 1.0 / (1.0 + (stderr / c.confidence_scale_s) ** 2) * min(1.0, sens_mrad / c.min_sensitivity_mrad) ** 2
         if n < c.min_pairs:
@@ -599,10 +568,9 @@ def _parabola_min(deltas: np.ndarray, C: np.ndarray, halfwidth: float) -> tuple[
     j = int(np.argmin(C))
     n = len(C)
     interior = 0 < j < n - 1
-    sel = np.flatnonzero(np.abs(deltas - deltas[j]) <= halfwidth + 1e-12)
+    sel = np.flatnonzero((np.abs(deltas - deltas[j]) <= halfwidth + 1e-12) & np.isfinite(C))
     if len(sel) < 3:
-        lo = min(max(j - 1, 0), n - 3)
-        sel = np.arange(lo, lo + 3)
+        return float(deltas[j]), 0.0, float(C[j]), False
     x = deltas[sel] - deltas[j]
     A = np.stack([x * x, x, np.ones_like(x)], axis=1)
     (qa, qb, qc), *_ = np.linalg.lstsq(A, C[sel], rcond=None)
