@@ -167,9 +167,9 @@ class Companion:
         self.follow_encoder = FollowEncoder(FollowConfig(autopilot_sysid=config.autopilot[0],
                                                          autopilot_compid=config.autopilot[1],
                                                          beacon_sysid=config.beacon_sysid))
+        # Gimbal following needs an armed vehicle in any mode; vehicle following GUIDED (4) or FOLLOW (23).
         self.gate = SafetyGate(SafetyConfig(allowed_modes=None if config.follow == "gimbal" else (4, 23),
-                                            require_armed=config.follow == "vehicle",
-                                            target_lost_timeout_s=1.0))
+                                            require_armed=True, target_lost_timeout_s=1.0))
         self.stats = RunStats()
         self._tracks: list[Track] = []
         self._lost: list[Track] = []
@@ -425,7 +425,7 @@ class Companion:
 
         if self.config.follow == "off":
             return
-        last_att = self.store.attitude.last_time  # newest vehicle attitude (UNIX s, the run clock's base)
+        last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
         link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
         seen = self._last_seen_target if status.state != TargetState.IDLE else None
         decision = self.gate.check(GateInputs(self.config.follow != "off", link_ok, self._vehicle_hb,
