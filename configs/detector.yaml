@@ -1,9 +1,20 @@
 # Detector settings (companion/detectors/config.py documents every field).
 # Pick the detector with a spec: motion (default) | onnx:PATH.onnx | dets:PATH/det.txt
 
+# Moving-camera profile (measured better on generated UAV recordings, bench/bench_motion_detector.py;
+# not the default because tests/test_detectors.py pins the plain frame difference's behaviour):
+#   gap: 12, refine_iters: 2, background_rate: 0.25   (MOVING_CAMERA_PROFILE in companion/detectors/motion.py)
 motion:                # weight-free, camera-motion-compensated frame difference
   scale: 0.5           # work at half resolution
-  frames: 3            # 3 = three-frame difference (box on the current position, no ghost); 2 = plain
+  frames: 3            # 3 = three-frame difference min(|I_t - I_t-k|, |I_t - I_t-2k|) (no ghost); 2 = |I_t - I_t-k|
+  gap: 2               # k frames (homographies chained); ~ object length / speed: flat objects show only where they moved
+  refine_iters: 0      # residual-translation fit per frame on top of H (telemetry H is off by 1-7 px at 1280x720); 0 = off
+  refine_max_px: 12.0  # larger corrections (full-res px) are not applied
+  tolerance: 0         # compare with the min..max of the reference's (2t+1)^2 neighbourhood (0 = plain difference)
+  background_rate: 0.0   # running background (warped by H) for whole silhouettes, gated by the frame difference; 0 = off
+  gate_px: 4           # a background blob must hold this many moving pixels (work scale)
+  protect_px: 2        # kept blobs (dilated by this) are not learnt into the background ...
+  protect_frames: 20   # ... for at most this many frames in a row (bounds ghosts)
   blur_ksize: 5        # Gaussian blur (odd; 1 = none)
   k_mad: 5.0           # threshold = max(min_threshold, k_mad * 1.4826 * median|diff|)
   min_threshold: 12.0  # grey levels

@@ -35,9 +35,35 @@ class MotionConfig:
 
     scale           work at this fraction of the image size (0.5 = half; lower is faster and
                     misses smaller objects)
-    frames          2 = |I_t - W I_t-1|; 3 = three-frame difference (the minimum of the
-                    differences to t-1 and t-2), which removes the "ghost" left at the old
+    frames          2 = |I_t - W I_t-k|; 3 = three-frame difference (the minimum of the
+                    differences to t-k and t-2k), which removes the "ghost" left at the old
                     position and puts the box on the object's current position
+    gap             k: frames between the compared images (the homographies are chained over
+                    them). A flat-coloured object shows in a difference only where it moved, so
+                    k should be about its length / its speed (px / px per frame); longer gaps
+                    cost nothing per frame but see less of the view under fast camera motion
+                    and more parallax of tall static objects
+    refine_iters    Gauss-Newton steps of a residual translation fitted between the current
+                    frame and each warped reference (at half the work scale, robust to the moving
+                    objects): telemetry homographies are off by 1-7 px at 1280x720, more than
+                    frame differencing tolerates along high-contrast edges; 0 = trust H as given
+    refine_max_px   corrections larger than this (full-res px) are not applied
+    background_rate α of a running background B warped into every frame (0 = off: report the
+                    frame-difference blobs). With α > 0 the blobs are those of |I_t - B| (whole
+                    silhouettes, also of flat-coloured objects that moved less than their length)
+                    that hold >= gate_px pixels (work scale) of the frame difference's motion; B is
+                    updated as B += α (I_t - B) except on the kept blobs (dilated by protect_px),
+                    so moving objects stay out of it and "ghosts" (B still showing an object that
+                    has left, or was there at the start) fade in about 1/α frames
+    gate_px         see background_rate
+    protect_px      see background_rate
+    protect_frames  a pixel kept out of B this many frames in a row is learnt anyway (bounds
+                    ghosts attached to a moving object; objects slower than their length in
+                    this many frames are partly absorbed)
+    tolerance       compare each pixel with the min..max of the reference's
+                    (2 tolerance + 1)² neighbourhood (work-scale px; 0 = plain |difference|):
+                    absorbs residual misregistration (telemetry noise, parallax, encoding)
+                    along strong edges
     blur_ksize      Gaussian blur kernel (odd, 1 = none) against sensor noise and warp aliasing
     k_mad           threshold = max(min_threshold, k_mad * 1.4826 * median|d|): adaptive to the
                     noise (robust sigma of the difference image); higher = fewer false blobs
@@ -56,6 +82,14 @@ class MotionConfig:
 
     scale: float = _f(0.5, 0.05, 1.0)
     frames: int = _f(3, choices=(2, 3))
+    gap: int = _f(2, 1, 30)
+    refine_iters: int = _f(0, 0, 10)
+    refine_max_px: float = _f(12.0, 0.0, None)
+    tolerance: int = _f(0, 0, 5)
+    background_rate: float = _f(0.0, 0.0, 1.0)
+    gate_px: int = _f(4, 0, None)
+    protect_px: int = _f(2, 0, 31)
+    protect_frames: int = _f(20, 1, 254)
     blur_ksize: int = _f(5, 1, 31, odd=True)
     k_mad: float = _f(5.0, 0.0, 100.0)
     min_threshold: float = _f(12.0, 0.0, 255.0)

@@ -1,19 +1,30 @@
-"""Weight-free motion detector: camera-motion-compensated frame differencing.
+"""Weight-free motion detector: camera-motion-compensated frame differencing + a warped
+running background.
 
 Per frame t (work scale s, e.g. 1/2; ``H`` = camera_motion, previous → current pixels):
 
 1. ``I_t``  = blur(resize(gray_t, s))  — with a distorted camera, an undistorting remap instead
    of the resize, so everything below (and the boxes) is in undistorted pixels;
-2. ``W1``   = warp(I_t-1, S H S⁻¹) (S = diag(s, s, 1)), ``D = |I_t - W1|``;
-   three-frame mode: ``W2`` = warp(I_t-2 already warped into t-1, S H S⁻¹),
-   ``D = min(|I_t - W1|, |I_t - W2|)`` — the old positions ("ghosts") differ only from one of the
-   two, the object's current position from both;
-3. pixels outside the warped image (and ``border_margin`` around it) are zeroed;
-4. threshold ``τ = max(min_threshold, k_mad · 1.4826 · median(D))`` (robust noise sigma);
-5. opening (speckle) then closing (join fragments), connected components with stats;
-6. per blob: area filter (``min_area`` … ``max_area_frac`` of the image), box scaled back to
+2. residual alignment (``refine_iters``): a translation d fitted (robust Gauss-Newton at s/2)
+   between ``I_t`` and the background (or ``I_t-1``) warped by ``S H S⁻¹``; ``H' = T(d) S H S⁻¹``
+   (telemetry homographies are off by 1-7 px at 1280x720, which frame differencing shows along
+   every high-contrast edge);
+3. a ring buffer of the last 2k (k = ``gap``) work-scale frames, each with its homography to the
+   current frame (chained: ``H_i→t = H' H_i→t-1``); ``D = min(|I_t - W(I_t-k)|, |I_t - W(I_t-2k)|)``
+   (three-frame mode; ``|I_t - W(I_t-k)|`` in two-frame mode) keeps only the object's current
+   position (no "ghost" at the old one); while the history fills up k is shorter;
+4. pixels outside the warped images (and ``border_margin`` around them) are zeroed;
+5. threshold ``τ = max(min_threshold, k_mad · 1.4826 · median(D))`` (robust noise sigma);
+6. with ``background_rate`` α > 0: a background B (float, warped by H' every frame; pixels new to
+   the view start from ``I_t``) gives ``|I_t - B|``, whose blobs are whole silhouettes even of
+   flat-coloured objects that moved less than their length; a blob is kept only when it holds
+   ``gate_px`` pixels of ``D > τ`` (it moves now: ghosts and parked objects do not), and B is
+   updated ``B += α (I_t - B)`` everywhere but on the kept blobs (dilated by ``protect_px``);
+   without background the blobs are those of D;
+7. opening (speckle) then closing (join fragments), connected components with stats;
+8. per blob: area filter (``min_area`` … ``max_area_frac`` of the image), box scaled back to
    full resolution (less the blur radius, by which the blur widened it), score ``(1 - exp(-c / score_contrast)) (1 - exp(-A / score_area))`` with
-   ``c`` = mean D in the blob / τ and ``A`` the full-resolution area.
+   ``c`` = mean difference in the blob / τ and ``A`` the full-resolution area.
 
 The first frame (two frames in three-frame mode) gives no detections, as does the frame after a
 reset: a change of resolution, a corrupt frame or an invalid homography resets the history
@@ -23,6 +34,7 @@ moving camera shows its whole textured background as motion.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
@@ -36,7 +48,15 @@ from dmtrack.types import Detections
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MotionDetector", "MotionStats"]
+__all__ = ["MotionDetector", "MotionStats", "MOVING_CAMERA_PROFILE"]
+
+#: MotionConfig overrides for moving-camera UAV video (chosen on recordings generated with seeds
+#: other than the ones reported; bench/bench_motion_detector.py): a 12-frame gap, residual
+#: alignment on top of the telemetry homography, and the warped running background for whole
+#: silhouettes. ``MotionConfig(**MOVING_CAMERA_PROFILE)``. Not the default: with it the detector
+#: aligns frames itself (so it still finds objects without camera_motion) and the background gate
+#: suppresses the blobs that tests/test_detectors.py expects from a plain frame difference.
+MOVING_CAMERA_PROFILE = {"gap": 12, "refine_iters": 2, "background_rate": 0.25}
 
 
 @dataclass
@@ -72,18 +92,26 @@ class MotionDetector(Detector):
         c = self.config
         self._open_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.morph_open,) * 2) if c.morph_open > 1 else None
         self._close_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.morph_close,) * 2) if c.morph_close > 1 else None
+        self._tol_k = (cv2.getStructuringElement(cv2.MORPH_RECT, (2 * c.tolerance + 1,) * 2)
+                       if c.tolerance > 0 else None)
+        self._protect_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * c.protect_px + 1,) * 2)
         self._shape: tuple[int, int] | None = None
         self.reset()
 
     # -- state ------------------------------------------------------------------------------------
     def reset(self) -> None:
-        self._prev1 = None        # (hs, ws) uint8, I_t-1
-        self._valid1 = None       # (hs, ws) uint8 0/255, valid pixels of I_t-1
-        self._prev2 = None        # I_t-2 warped into t-1
-        self._valid2 = None
+        # ring of the last 2k (k = gap) work-scale frames, oldest first: [image (hs, ws) uint8,
+        # valid (hs, ws) uint8 0/255, homography to the current frame (3, 3) or None = identity,
+        # the image at half the work scale (made when first needed by the refinement)]
+        self._ring: deque = deque(maxlen=self._history_len())
+        self._bg = None           # (hs, ws) float32 background warped into the current frame
+        self._cur_lo = None
+
+    def _history_len(self) -> int:
+        return self.config.gap * (2 if self.config.frames == 3 else 1)
 
     def _hard_reset(self, why: str) -> None:
-        if self._prev1 is not None:
+        if self._ring:
             self.stats.resets += 1
             log.info("motion detector: history reset (%s)", why)
         self.reset()
@@ -170,9 +198,39 @@ class MotionDetector(Detector):
         return cv2.warpPerspective(img, Hs, (self._ws, self._hs), flags=flags, borderMode=cv2.BORDER_CONSTANT,
                                    borderValue=0)
 
+    def _warp_valid(self, valid: np.ndarray, H: np.ndarray) -> np.ndarray:
+        """valid (0/255) warped by H; without undistortion maps the valid area is the image
+        rectangle, so its warp is a filled quadrilateral (much cheaper than a warp)."""
+        if self._maps is not None:
+            return self._warp(valid, H, nearest=True)
+        return self._quad(H)
+
+    def _quad(self, H: np.ndarray | None) -> np.ndarray:
+        """0/255 (hs, ws): the work-scale image rectangle mapped by H."""
+        out = np.zeros((self._hs, self._ws), np.uint8)
+        w, h = self._ws, self._hs
+        c = np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float64)
+        if H is not None:
+            p = np.column_stack([c, np.ones(4)]) @ H.T
+            if np.any(p[:, 2] <= 1e-9):
+                return self._warp(np.full((h, w), 255, np.uint8), H, nearest=True)
+            c = p[:, :2] / p[:, 2:]
+        pts = np.round((c - 0.5) * 16).astype(np.int32)
+        cv2.fillConvexPoly(out, pts, 255, cv2.LINE_8, 4)
+        return out
+
+    def _tol_diff(self, cur: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """|cur - ref|, or with tolerance the distance of cur to the min..max of ref's neighbourhood."""
+        if self._tol_k is None:
+            return cv2.absdiff(cur, ref)
+        hi = cv2.dilate(ref, self._tol_k)
+        lo = cv2.erode(ref, self._tol_k)
+        return cv2.max(cv2.subtract(cur, hi), cv2.subtract(lo, cur))
+
     def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None) -> Detections:
         """Moving blobs in this frame (see the module docstring); xyxy in full-resolution pixels."""
         self.stats.frames += 1
+        self._cur_lo = None
         gray = self._gray(frame)
         if gray is None:
             self.stats.bad_frames += 1
@@ -188,41 +246,151 @@ class MotionDetector(Detector):
         if Hs is False:
             self.stats.bad_motion += 1
             self._hard_reset("invalid camera_motion")
-        if Hs is False or self._prev1 is None:
-            self._push(cur, None, None)
+            self._push(cur)
+            if self.config.background_rate > 0:
+                self._update_background_warp(cur, None)
             return Detections.empty()
-        w1 = self._warp(self._prev1, Hs)
-        m1 = self._warp(self._valid1, Hs, nearest=True)
-        diff = cv2.absdiff(cur, w1)
-        if self.config.frames == 3:
-            if self._prev2 is None:
-                self._push(cur, w1, m1)
-                return Detections.empty()
-            w2 = self._warp(self._prev2, Hs)
-            m2 = self._warp(self._valid2, Hs, nearest=True)
-            diff = cv2.min(diff, cv2.absdiff(cur, w2))
-            mask = cv2.bitwise_and(cv2.bitwise_and(m1, m2), self._valid_cur)
-        else:
-            mask = cv2.bitwise_and(m1, self._valid_cur)
-        self._push(cur, w1, m1)
-        if Hs is not None and self._erode_k is not None:
+        if self.config.refine_iters > 0 and self._ring:
+            # one residual-translation fit per frame, against the background (or I_t-1) warped by
+            # H: every stored image is aligned with the previous frame, so one correction serves all
+            if self._bg is not None:
+                ref_lo = cv2.pyrDown(cv2.convertScaleAbs(self._bg))
+            else:
+                last = self._ring[-1]
+                ref_lo = last[3] = last[3] if last[3] is not None else cv2.pyrDown(last[0])
+            Hs = self._refine_lo(cur, ref_lo, Hs)
+        if Hs is not None:
+            for e in self._ring:          # chain: H_{i→t} = H_{t-1→t} H_{i→t-1}
+                e[2] = Hs if e[2] is None else Hs @ e[2]
+        if self.config.background_rate > 0:
+            self._update_background_warp(cur, Hs)
+        three = self.config.frames == 3
+        n = len(self._ring)
+        if n < (2 if three else 1):
+            self._push(cur)
+            return Detections.empty()
+        # gap k, shorter while the history fills up (after the start or a reset)
+        k = min(self.config.gap, n // 2 if three else n)
+        refs = [self._ring[-k]] + ([self._ring[-2 * k]] if three else [])
+        mask = self._valid_cur
+        diff = None
+        for img, valid, H, _ in refs:
+            wimg = self._warp(img, H)
+            d = self._tol_diff(cur, wimg)
+            diff = d if diff is None else cv2.min(diff, d)
+            if H is not None:
+                mask = cv2.bitwise_and(mask, self._warp_valid(valid, H))
+        moved = any(e[2] is not None for e in refs)
+        self._push(cur)
+        if moved and self._erode_k is not None:
             mask = cv2.erode(mask, self._erode_k)  # margin along the warped-in edges
         diff = cv2.bitwise_and(diff, mask)
-        return self._blobs(diff, mask)
+        if self._bg is None or self.config.background_rate <= 0:
+            return self._blobs(diff, mask)
+        # background difference (whole silhouettes), kept where the frame difference shows motion
+        bmask = mask
+        dbg = cv2.bitwise_and(cv2.convertScaleAbs(cv2.absdiff(cur.astype(np.float32), self._bg)), bmask)
+        _, mov = cv2.threshold(diff, self._threshold(diff, mask), 255, cv2.THRESH_BINARY)
+        det, fg = self._blobs(dbg, bmask, gate=mov)
+        if len(self._ring) < self._history_len():
+            return det     # B stays the first frame until the full gap is available (bootstrap)
+        # neither kept blobs nor any pixel of current motion is learnt into B
+        protect = cv2.dilate(mov if fg is None else cv2.bitwise_or(fg, mov), self._protect_k)
+        # consecutive frames each pixel has been kept out of the background (in image coordinates,
+        # not warped: a slow drift of the count is harmless); after protect_frames it is learnt
+        # anyway, so a "ghost" attached to a moving object (B still holding it at its start
+        # position) or a stale patch cannot keep itself alive
+        if protect is None:
+            self._age[:] = 0
+            upd = None
+        else:
+            self._age = cv2.bitwise_and(cv2.add(self._age, 1), protect)   # +1 where protected, else 0
+            upd = cv2.bitwise_or(cv2.bitwise_not(protect),
+                                 cv2.compare(self._age, self.config.protect_frames, cv2.CMP_GT))
+        cv2.accumulateWeighted(cur, self._bg, self.config.background_rate, mask=upd)
+        return det
 
-    def _push(self, cur: np.ndarray, w1: np.ndarray | None, m1: np.ndarray | None) -> None:
-        """Shift the history: I_t-1 warped into t becomes the next frame's 'I_t-2 in t-1'."""
-        self._prev2, self._valid2 = w1, m1
-        self._prev1, self._valid1 = cur, self._valid_cur
+    def _update_background_warp(self, cur: np.ndarray, Hs) -> None:
+        """Warp the background into this frame (refined like the references); pixels new to the
+        view start from this frame."""
+        if self._bg is None:
+            self._bg = cur.astype(np.float32)
+            self._age = np.zeros(cur.shape, np.uint8)
+            return
+        H = Hs
+        if H is None:
+            return
+        self._bg = cv2.warpPerspective(self._bg, H, (self._ws, self._hs), flags=cv2.INTER_CUBIC,
+                                       borderMode=cv2.BORDER_REPLICATE)
+        new = cv2.bitwise_not(self._quad(H))
+        cv2.copyTo(cur.astype(np.float32), new, self._bg)
 
-    def _blobs(self, diff: np.ndarray, mask: np.ndarray) -> Detections:
+    def _push(self, cur: np.ndarray) -> None:
+        self._ring.append([cur, self._valid_cur, None, None])
+
+    def _refine_lo(self, cur: np.ndarray, lo: np.ndarray, H: np.ndarray | None) -> np.ndarray | None:
+        """H (previous → current, work scale; None = identity) corrected by a residual translation
+        d: minimise sum w (R(x - d) - C(x))² over half-work-scale images C (current) and R (lo, the
+        reference at half the work scale, warped by H), Gauss-Newton, w = 0 off the valid area and
+        where |R - C| is large (moving objects, occlusions). Returns T(d) H (work scale)."""
+        c_lo = self._cur_lo if self._cur_lo is not None else cv2.pyrDown(cur)
+        self._cur_lo = c_lo
+        hl, wl = c_lo.shape
+        P = np.diag([0.5, 0.5, 1.0])
+        Hl = np.eye(3) if H is None else P @ H @ np.linalg.inv(P)
+        C = c_lo.astype(np.float32)
+        gxc = cv2.Sobel(C, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
+        gyc = cv2.Sobel(C, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
+        m = self._margin // 2 + 2
+        inner = np.zeros((hl, wl), np.float32)
+        inner[m:hl - m, m:wl - m] = 1.0
+        R0 = lo.astype(np.float32) if H is None else cv2.warpPerspective(
+            lo, Hl, (wl, hl), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+        if H is not None:
+            inner = inner * (cv2.resize(self._quad(H), (wl, hl), interpolation=cv2.INTER_NEAREST) > 0)
+        d = np.zeros(2)
+        for it in range(self.config.refine_iters):
+            R = R0 if it == 0 else cv2.warpAffine(R0, np.array([[1, 0, d[0]], [0, 1, d[1]]]), (wl, hl),
+                                                  flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            gx = 0.5 * (cv2.Sobel(R, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8) + gxc)
+            gy = 0.5 * (cv2.Sobel(R, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8) + gyc)
+            e = R - C
+            w = inner * (np.abs(e) < 25.0)
+            # R(x - d - dd) ≈ R(x - d) - g·dd  →  (Σ w g gᵀ) dd = Σ w g e
+            wgx, wgy = w * gx, w * gy
+            A = np.array([[float((wgx * gx).sum()), float((wgx * gy).sum())],
+                          [float((wgx * gy).sum()), float((wgy * gy).sum())]])
+            b = np.array([float((wgx * e).sum()), float((wgy * e).sum())])
+            if np.linalg.cond(A) > 1e6 or A[0, 0] <= 0:
+                break
+            dd = np.linalg.solve(A, b)
+            d += dd
+            if np.abs(dd).max() < 0.02:
+                break
+        dw = 2.0 * d                                   # work-scale px
+        sx = self._S[0, 0]
+        if not np.all(np.isfinite(dw)) or np.hypot(*dw) / sx > self.config.refine_max_px:
+            return H
+        Tw = np.array([[1, 0, dw[0]], [0, 1, dw[1]], [0, 0, 1]])
+        return Tw if H is None else Tw @ H
+
+    def _threshold(self, diff: np.ndarray, mask: np.ndarray) -> float:
+        """τ = max(min_threshold, k_mad 1.4826 median(diff)) over the valid pixels (inf: none)."""
         c = self.config
         sub_d, sub_m = diff[::4, ::4], mask[::4, ::4]
         vals = sub_d[sub_m > 0]
         if vals.size == 0:
-            return Detections.empty()
-        med = float(np.median(vals))
-        tau = max(c.min_threshold, c.k_mad * 1.4826 * med)
+            return float("inf")
+        return max(c.min_threshold, c.k_mad * 1.4826 * float(np.median(vals)))
+
+    def _blobs(self, diff: np.ndarray, mask: np.ndarray, gate: np.ndarray | None = None):
+        """Detections of the blobs of diff > τ (with gate: only blobs holding >= gate_px moving
+        pixels of gate, and then also the 0/255 mask of the kept blobs, or None)."""
+        c = self.config
+        tau = self._threshold(diff, mask)
+        empty = (Detections.empty(), None) if gate is not None else Detections.empty()
+        if not np.isfinite(tau):
+            return empty
         self.threshold = tau
         _, binary = cv2.threshold(diff, tau, 255, cv2.THRESH_BINARY)
         if self._open_k is not None:
@@ -231,20 +399,24 @@ class MotionDetector(Detector):
             binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, self._close_k)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
         if n <= 1:
-            return Detections.empty()
+            return empty
         sx, sy = self._S[0, 0], self._S[1, 1]
         area = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) / (sx * sy)     # (n-1,) full-res px²
         keep = (area >= c.min_area) & (area <= c.max_area_frac * self._shape[0] * self._shape[1])
+        if gate is not None:
+            moving = np.bincount(labels[gate > 0], minlength=n)[1:]
+            keep &= moving >= c.gate_px
         if not keep.any():
-            return Detections.empty()
-        sums = np.bincount(labels.ravel(), weights=diff.ravel(), minlength=n)[1:]  # (n-1,)
+            return empty
+        fg = binary > 0
+        sums = np.bincount(labels[fg], weights=diff[fg], minlength=n)[1:]  # (n-1,)
         mean = sums / stats[1:, cv2.CC_STAT_AREA]
         contrast = mean / tau
         score = (1.0 - np.exp(-contrast / c.score_contrast)) * (1.0 - np.exp(-area / c.score_area))
         keep &= score >= c.min_score
         idx = np.flatnonzero(keep)
         if idx.size == 0:
-            return Detections.empty()
+            return empty
         idx = idx[np.argsort(-score[idx], kind="stable")][: c.max_detections]
         st = stats[1:][idx].astype(np.float64)                                  # (M, 5) x, y, w, h, area
         # the blur spreads a blob by about its radius on each side: take it back (keeping >= 1 px)
@@ -252,7 +424,12 @@ class MotionDetector(Detector):
         x1, y1 = st[:, :1] + r, st[:, 1:2] + r
         x2, y2 = st[:, :1] + st[:, 2:3] - r, st[:, 1:2] + st[:, 3:4] - r
         xyxy = np.concatenate([x1 / sx, y1 / sy, x2 / sx, y2 / sy], axis=1)    # (M, 4) full-res
-        return Detections(xyxy, score[idx], np.full(len(idx), c.class_id, np.int64))
+        det = Detections(xyxy, score[idx], np.full(len(idx), c.class_id, np.int64))
+        if gate is None:
+            return det
+        lut = np.zeros(n, np.uint8)
+        lut[idx + 1] = 255
+        return det, lut[labels]
 
 
 def _factory(arg: str | None, config: DetectorConfig, camera: CameraModel | None) -> MotionDetector:
