@@ -1,0 +1,120 @@
+"""Capture-latency estimation (dmtrack.geometry.latency): known delays recovered, hover unobservable,
+batched homographies equal TelemetryHomography, config validation, cost smoothing/fit helpers."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.sim import generate, get_preset
+from companion.sources.frames_csv import read_frames_csv
+from dmtrack.formats.mot import read_mot_detections
+from dmtrack.geometry.camera import load_camera_yaml
+from dmtrack.geometry.homography import TelemetryHomography, apply_homography
+from dmtrack.geometry.latency import LatencyConfig, LatencyEstimate, LatencyEstimator, _boxcar, _parabola_min, _smooth
+from mav.logs import load_tlog_store
+
+RECORDINGS = Path(__file__).resolve().parents[1] / "sitl_tests" / "recordings"
+
+
+def _estimate_from_dets(root: Path, frames: int | None = None) -> LatencyEstimate:
+    store = load_tlog_store(root / "flight.tlog")
+    est = LatencyEstimator(store, load_camera_yaml(root / "camera.yaml"))
+    times = read_frames_csv(root / "frames.csv")
+    for f, d in read_mot_detections(root / "det.txt").by_frame(frames or len(times)):
+        est.add_detections(times[f - 1], d.xyxy, d.scores)
+    return est.estimate
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    """Small --no-video recordings: aggressive with a 50 ms delay, hover with 50 ms."""
+    out = {}
+    for preset in ("aggressive", "hover"):
+        root = tmp_path_factory.mktemp(preset)
+        generate(get_preset(preset, seed=5, frames=300, width=640, height=360, capture_delay_s=0.05, video=False), root)
+        out[preset] = root
+    return out
+
+
+def test_detections_path_recovers_a_known_delay(generated):
+    e = _estimate_from_dets(generated["aggressive"])
+    assert e.observable, e.describe()
+    assert abs(e.value_s - 0.05) <= 0.005, e.describe()
+    assert e.kind == "detections" and e.confidence > 0.5 and e.n >= 15
+
+
+def test_hover_is_reported_unobservable_or_low_confidence(generated):
+    e = _estimate_from_dets(generated["hover"])
+    assert (not e.observable and e.value_s is None) or e.confidence < 0.5, e.describe()
+    assert e.sensitivity_mrad < 1.0, e.describe()     # a hovering camera barely rotates
+
+
+def test_video_path_recovers_the_recordings_80ms_delay():
+    from companion.sources import FileSource
+
+    root = RECORDINGS / "aggressive_gimbal"
+    est = LatencyEstimator(load_tlog_store(root / "flight.tlog"), load_camera_yaml(root / "camera.yaml"))
+    with FileSource(root / "video.mp4", frame_times=root / "frames.csv") as src:
+        for fr in src:
+            est.add_frame(fr.time, fr.gray)
+    e = est.estimate
+    assert e.kind == "image" and e.observable, e.describe()
+    assert abs(e.value_s - 0.080) <= 0.008, e.describe()
+    s = est.summary()
+    assert s["pairs"] == e.n and s["observable"] is True
+
+
+def test_batched_homographies_equal_telemetry_homography():
+    for name in ("aggressive_gimbal", "orbit_track"):
+        root = RECORDINGS / name
+        store = load_tlog_store(root / "flight.tlog")
+        cam = load_camera_yaml(root / "camera.yaml")
+        times = read_frames_csv(root / "frames.csv")
+        est = LatencyEstimator(store, cam)
+        th = TelemetryHomography(cam)
+        Hs = est.homographies(times[40], times[44])
+        grid = np.array([[10.0, 10.0], [cam.width - 10.0, cam.height / 2], [cam.width / 2, cam.height - 10.0]])
+        for j in range(0, len(est.grid), 7):
+            ref = th(store(times[40] - est.grid[j]), store(times[44] - est.grid[j]))
+            err = np.abs(apply_homography(Hs[j], grid) - apply_homography(ref, grid)).max()
+            assert err < 0.05, (name, j, err)
+
+
+def test_no_pose_skips_the_pair_and_no_pairs_is_unobservable():
+    cam = load_camera_yaml(RECORDINGS / "orbit_track" / "camera.yaml")
+    est = LatencyEstimator(lambda t: None, cam)
+    assert est.add_pair(1.0, 1.1, np.eye(3)) is False
+    assert est.skipped == {"no telemetry pose": 1}
+    e = est.estimate
+    assert not e.observable and e.value_s is None and e.confidence == 0.0
+    assert "unobservable" in e.describe()
+    with pytest.raises(ValueError, match="already fed image"):
+        est.add_detection_pair(1.0, np.zeros((5, 2)), 1.1, np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="pose provider"):
+        LatencyEstimator(None, cam)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"min_s": 0.2, "max_s": 0.1}, "min_s < max_s"),
+    ({"step_s": 0.0}, "step_s"),
+    ({"image_gap": 5, "image_every": 4}, "image_gap"),
+    ({"grid": (1, 4)}, "grid"),
+    ({"smooth_s": -1.0}, "smooth_s"),
+])
+def test_config_errors_name_the_field(kw, match):
+    with pytest.raises(ValueError, match=match):
+        LatencyConfig(**kw)
+
+
+def test_smoothing_removes_a_sample_interval_ripple_and_keeps_the_minimum():
+    step = 0.002
+    d = np.arange(0, 0.150 + 1e-9, step)
+    C = 4000.0 * (d - 0.061) ** 2 + 0.5 + 0.3 * np.cos(2 * math.pi * d / 0.010 + 1.0)   # 10 ms ripple
+    raw = _parabola_min(d, C, 0.006)[0]
+    smooth = _parabola_min(d, _smooth(C, _boxcar(0.020, step)), 0.006)[0]
+    assert abs(smooth - 0.061) < 0.0005 < abs(raw - 0.061)
+    v, a, cmin, interior = _parabola_min(d, 4000.0 * (d - 0.0333) ** 2 + 1.0, 0.006)
+    assert abs(v - 0.0333) < 1e-9 and abs(a - 4000.0) < 1e-6 and abs(cmin - 1.0) < 1e-9 and interior
