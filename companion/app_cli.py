@@ -13,6 +13,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import signal
 import sys
 from pathlib import Path
 
@@ -139,6 +140,10 @@ def open_pipeline(cfg: AppConfig):
     return camera, source, detector, link
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
@@ -152,6 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     from companion.app import Companion
 
     app = Companion(cfg, camera, source, detector, link)
+    # SIGTERM (systemd stop, kill) ends the run like Ctrl-C: outputs closed, summary written
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         summary = app.run()
     except KeyboardInterrupt:
