@@ -1,6 +1,15 @@
-"""The annotated video: boxes, ids, trails, and the selected target, encoded with PyAV (H.264)."""
+"""The annotated video: boxes, ids, trails, and the selected target, encoded with PyAV (H.264).
+
+Drawing happens in the caller's thread; encoding (the expensive part, ~15 ms per 1280×720 frame
+with x264 ultrafast here) in a worker thread behind a small bounded queue, so that on a multi-core
+companion computer it overlaps with detection and tracking. A full queue blocks the caller:
+the video never silently loses frames.
+"""
 from __future__ import annotations
 
+import logging
+import queue
+import threading
 from collections import deque
 from fractions import Fraction
 from pathlib import Path
@@ -9,6 +18,8 @@ import cv2
 import numpy as np
 
 from dmtrack.types import Track
+
+log = logging.getLogger(__name__)
 
 _SELECTED = (0, 0, 255)  # BGR red
 _LOST = (160, 160, 160)
@@ -22,7 +33,8 @@ def _colour(track_id: int) -> tuple[int, int, int]:
 class AnnotatedVideoWriter:
     """Draws tracks on frames and encodes them; frames of another size are resized to the first."""
 
-    def __init__(self, path: str | Path, fps: float, trail: int = 20, codec: str = "libx264") -> None:
+    def __init__(self, path: str | Path, fps: float, trail: int = 20, codec: str = "libx264",
+                 preset: str = "ultrafast", queue_size: int = 4) -> None:
         import av
 
         self.path = Path(path)
@@ -34,20 +46,23 @@ class AnnotatedVideoWriter:
         self._size: tuple[int, int] | None = None
         self._trails: dict[int, deque] = {}
         self._trail_len = trail
+        self._preset = preset
         self.frames = 0
+        self.error: BaseException | None = None
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._worker = threading.Thread(target=self._encode_loop, name="annotated-video", daemon=True)
+        self._worker.start()
 
     def write(self, image: np.ndarray, tracks: list[Track], lost: list[Track], selected_id: int | None,
               status_text: str = "") -> None:
-        import av
-
         if self._stream is None:
             h, w = image.shape[:2]
             self._size = (w - w % 2, h - h % 2)  # H.264 wants even sizes
             self._stream = self._container.add_stream(self._codec, rate=self._fps)
             self._stream.width, self._stream.height = self._size
             self._stream.pix_fmt = "yuv420p"
-            self._stream.options = {"crf": "28", "preset": "veryfast"}
-        canvas = image.copy()
+            self._stream.options = {"crf": "28", "preset": self._preset}
+        canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()  # gray cameras too
         if canvas.shape[1] != self._size[0] or canvas.shape[0] != self._size[1]:
             canvas = cv2.resize(canvas, self._size)
         seen = set()
@@ -64,10 +79,25 @@ class AnnotatedVideoWriter:
                 del self._trails[tid]
         if status_text:
             cv2.putText(canvas, status_text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
-        frame = av.VideoFrame.from_ndarray(canvas, format="bgr24")
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
-        self.frames += 1
+        if self.error is None:
+            self._queue.put(canvas)
+            self.frames += 1
+
+    def _encode_loop(self) -> None:
+        import av
+
+        while True:
+            canvas = self._queue.get()
+            if canvas is None:
+                return
+            if self.error is not None:
+                continue
+            try:
+                for packet in self._stream.encode(av.VideoFrame.from_ndarray(canvas, format="bgr24")):
+                    self._container.mux(packet)
+            except Exception as exc:  # noqa: BLE001 - a broken encoder must not stop the companion
+                self.error = exc
+                log.exception("annotated video %s: encoding failed; no more frames are written", self.path)
 
     def _draw(self, canvas, t: Track, colour, thickness, dashed=False) -> None:
         x1, y1, x2, y2 = (int(round(v)) for v in t.xyxy)
@@ -84,7 +114,9 @@ class AnnotatedVideoWriter:
             cv2.polylines(canvas, [pts], False, colour, 1)
 
     def close(self) -> None:
-        if self._stream is not None:
+        self._queue.put(None)
+        self._worker.join()
+        if self._stream is not None and self.error is None:
             for packet in self._stream.encode():
                 self._container.mux(packet)
         self._container.close()
