@@ -21,7 +21,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Frame", "SourceError", "SourceStats", "VideoSource", "SOURCES", "register_source",
+__all__ = ["Frame", "as_bgr8", "SourceError", "SourceStats", "VideoSource", "SOURCES", "register_source",
            "make_source"]
 
 
@@ -35,8 +35,12 @@ class Frame:
 
     index  int      1-based frame number in the source (the frames.csv / MOT frame column)
     time   float    UNIX seconds, the frame's stamp (exposure = time - latency_s, not applied here)
-    image  (H, W, 3) uint8 BGR; a frame carries its own shape, which may differ from the source's
-           nominal width/height (e.g. a camera that changed resolution; see SourceStats)
+    image  (H, W, 3) uint8 BGR, or (H, W) uint8 gray; a frame carries its own shape, which may
+           differ from the source's nominal width/height (e.g. a camera that changed resolution;
+           see SourceStats). Other types are converted on construction (``as_bgr8``: 16-bit and
+           float images scaled to uint8, NaN → 0, (H, W, 1) → gray, BGRA → BGR); an image that
+           cannot be one (no pixels, wrong rank or channel count) is kept but reports width and
+           height 0, so that the app drops it as a frame of the wrong size instead of crashing.
     gray   (H, W) uint8, computed on first use and cached
     """
 
@@ -44,13 +48,27 @@ class Frame:
     time: float
     image: np.ndarray
 
+    def __post_init__(self) -> None:
+        img = self.image
+        if isinstance(img, np.ndarray):
+            fixed = as_bgr8(img)
+            if fixed is not img:
+                object.__setattr__(self, "image", fixed)
+
+    @property
+    def usable(self) -> bool:
+        """The image is (H, W) or (H, W, 3) uint8 with at least one pixel."""
+        img = self.image
+        return (isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.size > 0
+                and (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)))
+
     @property
     def height(self) -> int:
-        return int(self.image.shape[0])
+        return int(self.image.shape[0]) if self.usable else 0
 
     @property
     def width(self) -> int:
-        return int(self.image.shape[1])
+        return int(self.image.shape[1]) if self.usable else 0
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -65,6 +83,35 @@ class Frame:
         if img.ndim == 2:
             return img
         return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+
+
+def as_bgr8(img: np.ndarray) -> np.ndarray:
+    """An image as uint8 BGR (H, W, 3) or gray (H, W); ``img`` itself when it already is one, or
+    when it cannot be converted (no pixels, rank not 2/3, channels not 1/3/4)."""
+    if img.dtype == np.uint8 and (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
+        return img
+    if img.size == 0 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)):
+        return img
+    if img.dtype == np.uint8:
+        out = img
+    elif img.dtype == np.bool_:
+        out = img.astype(np.uint8) * 255
+    elif img.dtype == np.uint16:
+        out = (img >> 8).astype(np.uint8)
+    elif np.issubdtype(img.dtype, np.floating):
+        f = np.nan_to_num(img.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        if f.size and float(f.max()) <= 1.0:
+            f = f * 255.0
+        out = np.clip(f, 0, 255).astype(np.uint8)
+    elif np.issubdtype(img.dtype, np.integer):
+        out = np.clip(img, 0, 255).astype(np.uint8)
+    else:
+        return img
+    if out.ndim == 3 and out.shape[2] == 1:
+        out = out[:, :, 0]
+    elif out.ndim == 3 and out.shape[2] == 4:
+        out = out[:, :, :3]
+    return np.ascontiguousarray(out)
 
 
 @dataclass
