@@ -28,9 +28,12 @@ def read_frames_csv(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise FormatError(str(path), 0, f"cannot read frames.csv: {exc}") from exc
+    except UnicodeDecodeError as exc:  # a binary or mis-encoded file: say where, not a bare codec error
+        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        raise FormatError(str(path), line, f"not a text file (byte {exc.start}: {exc.reason})") from None
     lines = text.splitlines()
     header_line = next((i for i, line in enumerate(lines) if line.strip()), None)
     if header_line is None:

@@ -348,9 +348,11 @@ def load_camera_yaml(path: str | Path) -> CameraModel:
 
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CameraConfigError(path, "<file>", f"cannot read: {exc}") from exc
+    except UnicodeDecodeError as exc:  # binary or mis-encoded: a clear error, not a codec traceback
+        raise CameraConfigError(path, "<file>", f"not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
