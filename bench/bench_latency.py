@@ -144,7 +144,7 @@ def main() -> None:
         gs = f"{g['zero']:5.2f}/{g['true']:5.2f}/" + ("  -  " if g["estimated"] is None else f"{g['estimated']:5.2f}")
         note = "" if e["observable"] else f"[min at {1000 * e['candidate_s']:.1f}] " + e["reason"][:50]
         print(f"{r['preset']:18s} {r['path']:10s} {r['seconds']:3.0f} {1000 * r['delay_s']:5.0f} {est} {err} "
-              f"{1000 * min(e['stderr_s'], 99):5.1f} {e['confidence']:5.2f} {e["sensitivity_mrad"]:5.2f}  {gs:>18s} "
+              f"{1000 * min(e['stderr_s'], 99):5.1f} {e['confidence']:5.2f} {e['sensitivity_mrad']:5.2f}  {gs:>18s} "
               f"{r['cost_ms_per_frame']:6.2f}  {note}")
     moving = [r for r in results if r["preset"] != "hover"]
     ok = [r for r in moving if r["error_ms"] is not None and abs(r["error_ms"]) <= 5.0]
