@@ -22,8 +22,8 @@ from test_fault_kit import (ACTIVE, CAMERA, GCS, IDLE, STOP, T0, TRACK_POINT, Fa
                             frame_times, one_target, read_tlog_records, run_app, write_tlog)
 
 FOLLOW_TYPES = ("FOLLOW_TARGET", "SET_POSITION_TARGET_LOCAL_NED")
-FOLLOW_BUG = ("companion/app.py Companion._follow passes the bound method store.attitude.last_time "
-              "(not its value) to the safety gate: every --follow run raises TypeError on its first frame")
+# found while writing this file (fixed by the app's owner in 16bcfea): _follow gave the gate the bound method
+# store.attitude.last_time instead of its value, so every --follow run raised TypeError on its first frame
 
 
 def check_complete(run, n_frames: int) -> None:
@@ -61,7 +61,6 @@ def test_telemetry_gap_cmc_falls_back_tracking_goes_on(tmp_path, gap_s, fps):
         assert run.status_at(t) == ACTIVE
 
 
-@pytest.mark.xfail(strict=True, reason=FOLLOW_BUG)
 def test_follow_stops_while_telemetry_is_missing_and_resumes(tmp_path):
     seconds, gap = 14.0, (4.0, 9.0)
     tl = select_and_stop(SynthTlog(seconds, attitude_gaps=[gap]), 1.0, 12.0)
