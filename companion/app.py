@@ -23,7 +23,7 @@ import json
 import logging
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -42,6 +42,8 @@ from companion.selection import TargetSelection, TargetState
 log = logging.getLogger(__name__)
 
 FOLLOW_MODES = ("off", "gimbal", "vehicle")
+_LATENCY_MIN_PAIRS = 30  # image pairs before an online latency estimate is used (≈ 4 s at 30 fps)
+_LATENCY_TELEMETRY_MARGIN_S = 0.02  # a frame goes to the latency estimator once telemetry is this much newer
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,9 @@ class AppConfig:
     tracker_config tracker YAML (default: the built-in defaults = configs/tracker.yaml)
     out            output folder (tracks.txt, annotated.mp4, companion.tlog, summary.json)
     cmc            camera-motion source: auto | telemetry | image | none
-    latency        seconds from exposure to frame stamp; None: camera.yaml's latency_s, else 0
+    latency        seconds from exposure to frame stamp, or "auto" (estimated online from the images
+                   against the telemetry, dmtrack.geometry.latency); None: camera.yaml's latency_s
+                   when it has one, else auto
     follow         off | gimbal | vehicle
     speed          replay pacing (× real time); None = as fast as it runs
     annotate       write the annotated video
@@ -81,7 +85,7 @@ class AppConfig:
     tracker_config: str | None = None
     out: str | None = "out"
     cmc: str = "auto"
-    latency: float | None = None
+    latency: float | str | None = None
     follow: str = "off"
     speed: float | None = None
     annotate: bool = True
@@ -102,8 +106,9 @@ class AppConfig:
             raise ValueError(f"follow must be one of {', '.join(FOLLOW_MODES)}, got {self.follow!r}")
         if self.speed is not None and not self.speed > 0:
             raise ValueError(f"speed must be > 0, got {self.speed!r}")
-        if self.latency is not None and not (math.isfinite(self.latency) and 0 <= self.latency < 1.0):
-            raise ValueError(f"latency must be seconds in [0, 1), got {self.latency!r}")
+        if self.latency is not None and self.latency != "auto" and not (
+                isinstance(self.latency, (int, float)) and math.isfinite(self.latency) and 0 <= self.latency < 1.0):
+            raise ValueError(f"latency must be 'auto' or seconds in [0, 1), got {self.latency!r}")
 
     @property
     def replay(self) -> bool:
@@ -142,11 +147,17 @@ class Companion:
         self.source = source
         self.detector = detector
         self.link = link
-        self.latency = self._latency()
+        self.latency, auto_latency = self._latency()
         tracker_cfg = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
         self.tracker = Tracker(tracker_cfg)
         self.store = TelemetryStore(TelemetryConfig(autopilot=tuple(config.autopilot), gimbal=tuple(config.gimbal)))
         self.cmc = make_cmc_source(config.cmc, pose_provider=self.store.pose_at, camera=camera, latency_s=self.latency)
+        self.latency_estimator = None
+        self._latency_queue: deque = deque(maxlen=64)  # frames waiting for telemetry newer than them
+        if auto_latency:
+            from dmtrack.geometry.latency import LatencyEstimator
+
+            self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
         self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
                                        resolution=(camera.width, camera.height))
         self.reporter = CameraReporter(self.identity)
@@ -187,14 +198,45 @@ class Companion:
         self._out = Path(config.out) if config.out else None
 
     # -- setup ------------------------------------------------------------------------------------
-    def _latency(self) -> float:
+    def _latency(self) -> tuple[float, bool]:
+        """(capture latency to start with, whether to estimate it online)."""
+        if self.config.latency == "auto":
+            return float(self.camera.latency_s or 0.0), True
         if self.config.latency is not None:
-            return float(self.config.latency)
+            return float(self.config.latency), False
         if self.camera.latency_s is not None:
-            return float(self.camera.latency_s)
-        log.warning("capture latency assumed 0 s: give camera.yaml latency_s or --latency "
-                    "(telemetry compensation degrades when the true delay is tens of ms)")
-        return 0.0
+            return float(self.camera.latency_s), False
+        log.info("capture latency: no latency_s in camera.yaml; estimating it from the video (0 s until then)")
+        return 0.0, True
+
+    def _update_latency(self, frame) -> None:
+        """Feed the online latency estimator; adopt its value once it is observable.
+
+        A frame is handed to the estimator only once telemetry newer than its stamp has arrived:
+        the estimator compares poses at t − δ for δ ≥ 0, and poses extrapolated past the newest
+        sample (which it would also cache) bias it towards long delays.
+        """
+        if self.latency_estimator is None:
+            return
+        q = self._latency_queue
+        q.append((frame.time, frame.gray))
+        newest = self.store.attitude.last_time()
+        while q and newest is not None and q[0][0] + _LATENCY_TELEMETRY_MARGIN_S <= newest:
+            t, gray = q.popleft()
+            if self.latency_estimator.add_frame(t, gray):
+                self._adopt_latency(frame.index)
+
+    def _adopt_latency(self, frame_index: int) -> None:
+        est = self.latency_estimator.estimate
+        # Early estimates from a few pairs can look observable on a nearly still camera (a flat cost
+        # with a spurious minimum, seen on the hover demo at 17-20 pairs): adopt from 30 pairs on.
+        if est.n < _LATENCY_MIN_PAIRS or not est.observable or est.value_s is None or abs(est.value_s - self.latency) < 1e-3:
+            return
+        log.info("frame %d: capture latency %.1f ms (%s)", frame_index, 1000 * est.value_s, est.describe())
+        self.latency = float(est.value_s)
+        for source in (self.cmc, getattr(self.cmc, "telemetry", None)):
+            if source is not None and hasattr(source, "latency_s"):
+                source.latency_s = self.latency
 
     def _open_outputs(self) -> None:
         from dmtrack.formats.mot import MotResultWriter
@@ -255,6 +297,7 @@ class Companion:
                         frame.height, *self._image_size)
             self.stats.dropped_frames += 1
             return self._tracks
+        self._update_latency(frame)
         H, source = self.cmc.motion_for_frame(frame.index, frame.time, frame.gray)  # 2
         self.stats.cmc_sources[source] += 1
         dets = self.detector.detect(frame, camera_motion=H)                      # 3
@@ -479,6 +522,7 @@ class Companion:
             "tracks_created": self.tracker.tracks_created,
             "dropped_detections": self.tracker.dropped_detections,
             "capture_latency_s": self.latency,
+            "latency_estimate": None if self.latency_estimator is None else self.latency_estimator.summary(),
             "cmc_sources": dict(s.cmc_sources),
             "detector_errors": int(getattr(self.detector, "errors", 0) or 0),
             "commands": self.commands.summary(),

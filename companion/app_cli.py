@@ -25,6 +25,15 @@ from companion.cli.errors import CliError
 log = logging.getLogger("dmtrack-companion")
 
 
+def _latency_arg(text: str):
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or seconds, got {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dmtrack-companion",
@@ -44,7 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tracker-config", help="tracker YAML (default configs/tracker.yaml values)")
     p.add_argument("--out", help="output folder: tracks.txt, annotated.mp4, companion.tlog, summary.json (default out)")
     p.add_argument("--cmc", choices=("auto", "telemetry", "image", "none"), help="camera-motion compensation (default auto)")
-    p.add_argument("--latency", type=float, help="capture latency in seconds (default camera.yaml latency_s, else 0)")
+    p.add_argument("--latency", type=_latency_arg,
+                   help="capture latency: seconds, or auto to estimate it online from the video against the "
+                        "telemetry (default: camera.yaml latency_s when present, else auto)")
     p.add_argument("--follow", choices=FOLLOW_MODES, help="follow the selected target with the gimbal or the vehicle (default off)")
     p.add_argument("--speed", type=float, help="replay pacing, x real time (default: as fast as it runs)")
     p.add_argument("--no-annotate", dest="annotate", action="store_false", default=None, help="skip the annotated video")

@@ -202,7 +202,15 @@ class Tracker:
         t.hist = out.reshape(n, T, 8)
 
     def _predict(self, steps: int) -> None:
-        """Kalman prior for every track, refined by the motion model in one batched call."""
+        """Kalman prior for every track, refined by the motion model in one batched call.
+
+        The refinement applies to tracks matched in the previous frame: the learned models were
+        trained on histories of observed boxes, and fed their own predictions while a track coasts
+        they drift further than the constant-velocity Kalman prior (bench/RESULTS_ablations.md),
+        so coasting tracks keep the Kalman prediction. The refined box replaces the prior's box;
+        the prior's velocities stay the filter's own, so a poor prediction is not integrated into
+        the next frames' motion.
+        """
         t = self._tracks
         if not len(t):
             return
@@ -212,8 +220,15 @@ class Tracker:
         for _ in range(steps):
             mean, cov = self.kf.predict(mean, cov)
         sigma_kal = sigma_of(cov)
-        state, sigma = self.motion.predict(t.hist, t.hist_len, mean, sigma_kal)
-        t.mean, t.cov, t.sigma = state, cov, sigma[:, :2]
+        sigma = sigma_kal
+        if not isinstance(self.motion, KalmanMotion):
+            fresh = np.flatnonzero(t.last_frame == self.frame_index - steps)  # matched last frame
+            if len(fresh):
+                state, sigma_fresh = self.motion.predict(t.hist[fresh], t.hist_len[fresh], mean[fresh], sigma_kal[fresh])
+                mean[fresh, :4] = state[:, :4]
+                sigma = sigma_kal.copy()
+                sigma[fresh] = sigma_fresh
+        t.mean, t.cov, t.sigma = mean, cov, sigma[:, :2]
 
     def _scores(self, dets: Detections, prev_centre: np.ndarray) -> None:
         """Association score, IoU and class-compatibility of all (track, detection) pairs (N, M)."""

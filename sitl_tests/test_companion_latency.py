@@ -1,0 +1,44 @@
+"""The companion estimates the capture latency online when camera.yaml has none (issue 6).
+
+The recordings' camera.yaml files carry no latency_s; the true delay is meta.json
+capture_delay_s. The app feeds the video to dmtrack.geometry.latency.LatencyEstimator against the
+replayed telemetry and adopts the estimate once it is observable (from 30 image pairs on).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from companion.app import AppConfig, Companion
+from companion.app_cli import open_pipeline
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(rec: Path, out: Path) -> dict:
+    cfg = AppConfig(video=str(rec / "video.mp4"), frame_times=str(rec / "frames.csv"), mav=str(rec / "flight.tlog"),
+                    camera=str(rec / "camera.yaml"), detector=f"dets:{rec / 'det.txt'}", out=str(out), annotate=False)
+    camera, source, detector, link = open_pipeline(cfg)
+    try:
+        return Companion(cfg, camera, source, detector, link).run()
+    finally:
+        link.close()
+        source.close()
+
+
+@pytest.mark.parametrize("name, tolerance_s", [("aggressive_gimbal", 0.005), ("orbit_track", 0.010)])
+def test_latency_estimated_on_a_moving_camera(tmp_path, name, tolerance_s):
+    rec = ROOT / "sitl_tests" / "recordings" / name
+    truth = json.loads((rec / "meta.json").read_text())["capture_delay_s"]
+    summary = run(rec, tmp_path)
+    assert summary["latency_estimate"]["pairs"] >= 30
+    # orbit_track's estimate is 37 ms for a true 30 ms: its smooth orbit observes the delay weakly
+    assert summary["capture_latency_s"] == pytest.approx(truth, abs=tolerance_s)
+
+
+def test_latency_not_invented_on_a_hovering_camera(tmp_path):
+    summary = run(ROOT / "companion" / "data" / "demo", tmp_path)
+    assert summary["latency_estimate"]["observable"] is False
+    assert summary["capture_latency_s"] == 0.0  # nothing adopted: stays at the (logged) default
