@@ -34,7 +34,7 @@ from dmtrack.geometry.camera import CameraModel, load_camera_yaml
 from dmtrack.geometry.cmc import make_cmc_source
 from dmtrack.geometry.geodetic import ned_to_geodetic
 from dmtrack.geometry.geolocate import geolocate_box
-from dmtrack.types import Track, TrackState
+from dmtrack.types import Detections, Track, TrackState
 
 from companion.follow import GimbalFollowConfig, VehicleFollowConfig, follow_velocity, gimbal_rates
 from companion.selection import TargetSelection, TargetState
@@ -121,6 +121,7 @@ class RunStats:
 
     frames: int = 0
     dropped_frames: int = 0
+    wrong_size_frames: int = 0
     detections: int = 0
     tracks_created: int = 0
     wall_s: float = 0.0
@@ -209,6 +210,14 @@ class Companion:
         log.info("capture latency: no latency_s in camera.yaml; estimating it from the video (0 s until then)")
         return 0.0, True
 
+    def _wrong_size(self, frame) -> None:
+        self.stats.dropped_frames += 1
+        self.stats.wrong_size_frames += 1
+        n = self.stats.wrong_size_frames
+        if n in (1, 10) or n % 300 == 0:
+            log.warning("frame %d is %dx%d, the camera is %dx%d: not detected (%d such frames so far)", frame.index,
+                        frame.width, frame.height, *self._image_size, n)
+
     def _update_latency(self, frame) -> None:
         """Feed the online latency estimator; adopt its value once it is observable.
 
@@ -292,18 +301,20 @@ class Companion:
         """One frame through the whole pipeline (module docstring, steps 1-7)."""
         arrived = time.perf_counter() if arrived is None else arrived
         self._pump(now)                                                          # 1
-        if (frame.width, frame.height) != self._image_size:
-            log.warning("frame %d is %dx%d, the camera is %dx%d: skipped", frame.index, frame.width,
-                        frame.height, *self._image_size)
-            self.stats.dropped_frames += 1
-            return self._tracks
-        self._update_latency(frame)
-        H, source = self.cmc.motion_for_frame(frame.index, frame.time, frame.gray)  # 2
+        if (frame.width, frame.height) == self._image_size:
+            self._update_latency(frame)
+            H, source = self.cmc.motion_for_frame(frame.index, frame.time, frame.gray)  # 2
+            dets = self.detector.detect(frame, camera_motion=H)                      # 3
+            if self.camera.has_distortion and len(dets) and getattr(self.detector, "pixels", "image") == "image":
+                dets = _undistort(dets, self.camera)  # tracking and geometry work in undistorted pixels
+        else:
+            # A frame of another size cannot be measured against this camera model: it counts as a
+            # frame in which nothing was seen, so tracks coast (and the selection goes COASTING,
+            # then IDLE) while heartbeats and reports go on.
+            self._wrong_size(frame)
+            H, source, dets = None, "none", Detections.empty()
         self.stats.cmc_sources[source] += 1
-        dets = self.detector.detect(frame, camera_motion=H)                      # 3
         self.stats.detections += len(dets)
-        if self.camera.has_distortion and len(dets) and getattr(self.detector, "pixels", "image") == "image":
-            dets = _undistort(dets, self.camera)  # tracking and geometry work in undistorted pixels
         self._tracks = self.tracker.update(dets, frame_time=frame.time, camera_motion=H)  # 4
         self._lost = self.tracker.lost_tracks()
         self._frame_index = frame.index
@@ -312,7 +323,7 @@ class Companion:
         self._send_due(now, report)
         self._follow(status, fix, now)                                           # 6
         self._write_outputs(frame, status)                                       # 7
-        self.stats.frames += 1
+        self.stats.frames += (frame.width, frame.height) == self._image_size  # others count as dropped
         self.stats.latency_ms.append(1000 * (time.perf_counter() - arrived))
         return self._tracks
 
@@ -498,7 +509,7 @@ class Companion:
     def _write_outputs(self, frame, status) -> None:
         if self._tracks_out is not None:
             self._tracks_out.write_frame(frame.index, [_distorted(t, self.camera) for t in self._tracks])
-        if self._video_out is not None:
+        if self._video_out is not None and (frame.width, frame.height) == self._image_size:
             text = f"frame {frame.index}  tracks {len(self._tracks)}  target: {status.state.value}"
             if status.track is not None:
                 text += f" #{status.track.track_id}"
@@ -515,6 +526,7 @@ class Companion:
             "frames": s.frames,
             "dropped_frames": int(dropped),
             "corrupt_frames": int(getattr(source_stats, "corrupt", 0) or 0),
+            "wrong_size_frames": s.wrong_size_frames,
             "fps": s.frames / s.wall_s if s.wall_s > 0 else 0.0,
             "latency_ms": {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
                            "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},

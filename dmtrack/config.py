@@ -127,6 +127,8 @@ def load_tracker_config(path: str | Path | None = None, **overrides: Any) -> Tra
             data = yaml.safe_load(Path(path).read_text()) or {}
         except OSError as exc:
             raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{path}: not a UTF-8 text file") from None
         except yaml.YAMLError as exc:
             raise ConfigError(f"{path}: not valid YAML: {exc}") from None
         if isinstance(data, dict) and "tracker" in data:

@@ -80,7 +80,6 @@ def test_camera_changes_resolution_frames_dropped_counted_app_stays_up(tmp_path)
     assert read_mot_results(run.out / "tracks.txt").num_frames == change - 1
 
 
-@pytest.mark.xfail(strict=True, reason=APP_BUG_RES)
 def test_camera_changes_resolution_heartbeat_and_status_go_on(tmp_path):
     seconds, fps = 6.0, 15.0
     small = np.zeros((H // 2, W // 2, 3), np.uint8)

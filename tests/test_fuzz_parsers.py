@@ -240,19 +240,12 @@ def test_weights_files_raise_weights_error(tmp_path, case):
         wf.load_weights(p)
 
 
-CONFIG_BINARY_BUG = ("{mod}: load_*_config reads the file with Path.read_text() and catches only OSError and "
-                     "YAMLError, so a binary / non-UTF-8 file raises UnicodeDecodeError instead of ConfigError")
-
-
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError, reason=CONFIG_BINARY_BUG.format(mod="dmtrack/config.py"))
 def test_tracker_config_binary_file_raises_config_error(tmp_path):
     p = _write(tmp_path, "tracker.yaml", b"\x80\xff tracker")
     with pytest.raises(ConfigError, match="tracker.yaml"):
         load_tracker_config(p)
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError,
-                   reason=CONFIG_BINARY_BUG.format(mod="companion/detectors/config.py"))
 def test_detector_config_binary_file_raises_config_error(tmp_path):
     p = _write(tmp_path, "detector.yaml", b"\x80\xff motion")
     with pytest.raises(ConfigError, match="detector.yaml"):
