@@ -69,7 +69,7 @@ class AppConfig:
     sysid, compid  the companion's MAVLink ids (the vehicle's sysid, MAV_COMP_ID_CAMERA)
     autopilot      (sysid, compid) telemetry and heartbeats are taken from
     gimbal         (sysid, compid) of the gimbal device
-    allowed_senders  sysids whose commands are obeyed (any component)
+    allowed_senders  who may command the camera: "SYSID" (any component) or "SYSID:COMPID" entries
     beacon_sysid   sysid of the follow beacon (ArduPilot FOLL_SYSID)
     signing_key    MAVLink 2 signing key file (32 raw bytes or 64 hex characters); never logged
     require_signing  drop unsigned commands
@@ -94,7 +94,7 @@ class AppConfig:
     compid: int = 100
     autopilot: tuple[int, int] = (1, 1)
     gimbal: tuple[int, int] = (1, 154)
-    allowed_senders: tuple[int, ...] = (255,)
+    allowed_senders: tuple[int | str, ...] = (255,)
     beacon_sysid: int = 2
     signing_key: str | None = None
     require_signing: bool = False
@@ -171,7 +171,7 @@ class Companion:
             self.signing = Signing(SigningConfig(key_path=config.signing_key))
         self.commands = CommandHandler(
             CommandConfig(sysid=config.sysid, compid=config.compid,
-                          allowed_senders=tuple((s, None) for s in config.allowed_senders),
+                          allowed_senders=parse_senders(config.allowed_senders),
                           require_signed=config.require_signing),
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
         )
@@ -555,6 +555,23 @@ class Companion:
                     log.exception("closing an output failed")
         if self._out is not None:
             (self._out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+
+
+def parse_senders(entries) -> tuple[tuple[int, int | None], ...]:
+    """("255", "250:190", 42) -> ((255, None), (250, 190), (42, None)); a clear ValueError otherwise."""
+    out = []
+    for e in entries:
+        text = str(e).strip()
+        sys_text, _, comp_text = text.partition(":")
+        try:
+            sysid = int(sys_text)
+            compid = int(comp_text) if comp_text else None
+        except ValueError:
+            raise ValueError(f"allowed sender {e!r}: expected SYSID or SYSID:COMPID") from None
+        if not 1 <= sysid <= 255 or (compid is not None and not 0 <= compid <= 255):
+            raise ValueError(f"allowed sender {e!r}: sysid must be 1..255 and compid 0..255")
+        out.append((sysid, compid))
+    return tuple(out)
 
 
 def _series_offset(glob, local, t: float, max_gap_s: float = 1.0) -> np.ndarray | None:

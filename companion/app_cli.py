@@ -62,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=int, help="stop after this many frames")
     p.add_argument("--sysid", type=int, help="our MAVLink system id (default 1, the vehicle's)")
     p.add_argument("--compid", type=int, help="our component id (default 100, MAV_COMP_ID_CAMERA)")
-    p.add_argument("--allowed-senders", type=int, nargs="+", help="sysids whose commands are obeyed (default 255)")
+    p.add_argument("--allowed-senders", nargs="+", metavar="SYSID[:COMPID]",
+                   help="who may select/follow/stop: a sysid (any component) or sysid:compid (default 255)")
     p.add_argument("--beacon-sysid", type=int, help="sysid of the follow beacon = ArduPilot FOLL_SYSID (default 2)")
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes or 64 hex chars)")
     p.add_argument("--require-signing", action="store_true", default=None, help="drop unsigned commands")
@@ -167,7 +168,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from companion.app import Companion
 
-    app = Companion(cfg, camera, source, detector, link)
+    try:
+        app = Companion(cfg, camera, source, detector, link)
+    except (ValueError, OSError) as exc:  # bad ids, unreadable key file, bad tracker config...
+        print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
+        return 2
     # SIGTERM (systemd stop, kill) ends the run like Ctrl-C: outputs closed, summary written
     signal.signal(signal.SIGTERM, _terminate)
     try:
@@ -175,6 +180,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         summary = app.summary()
         print("dmtrack-companion: interrupted", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001 - outputs and summary are already closed by run()
+        log.debug("run failed", exc_info=True)
+        print(f"dmtrack-companion: error: the run stopped: {type(exc).__name__}: {exc} "
+              f"(outputs so far are in {cfg.out}/; -v shows the traceback)", file=sys.stderr)
+        return 1
     finally:
         if link is not None:
             link.close()

@@ -14,6 +14,7 @@ track_buffer: 30       # frames a lost track is kept at 30 fps (scaled by frame_
 frame_rate: 30.0
 class_aware: true      # match only detections of the track's class
 duplicate_iou: 0.85
+max_detections: 2000   # per frame, highest scores first; the rest are dropped and counted
 motion: kalman         # kalman | lstm | mamba | deform
 fusion: none           # none | average | gate
 weights: null          # learned weights; null = the shipped ones

@@ -40,6 +40,9 @@ class TrackerConfig:
       class_aware       match detections only to tracks of the same class
       duplicate_iou     a tracked and a lost track overlapping more than this are duplicates;
                         the younger is removed (ByteTrack)
+      max_detections    at most this many detections per frame are used (the highest scores; the
+                        rest are counted as dropped): a detector gone wild must not make the
+                        (tracks × detections) matrices explode
     Motion model (dmtrack.motion):
       motion            "kalman" | "lstm" | "mamba" | "deform"
       fusion            "none" | "average" | "gate"
@@ -63,6 +66,7 @@ class TrackerConfig:
     frame_rate: float = 30.0
     class_aware: bool = True
     duplicate_iou: float = 0.85
+    max_detections: int = 2000
     motion: str = "kalman"
     fusion: str = "none"
     weights: str | None = None
@@ -109,8 +113,9 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
             raise ConfigError(f"{source}: field '{name}' must be one of {', '.join(valid)}; got {getattr(cfg, name)!r}")
     if cfg.low_score > cfg.high_score:
         raise ConfigError(f"{source}: low_score ({cfg.low_score}) must not exceed high_score ({cfg.high_score})")
-    if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2:
-        raise ConfigError(f"{source}: frame_rate > 0, track_buffer >= 1 and history_length >= 2 are required")
+    if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2 or cfg.max_detections < 1:
+        raise ConfigError(f"{source}: frame_rate > 0, track_buffer >= 1, history_length >= 2 and "
+                          "max_detections >= 1 are required")
 
 
 def load_tracker_config(path: str | Path | None = None, **overrides: Any) -> TrackerConfig:

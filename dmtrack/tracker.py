@@ -158,6 +158,12 @@ class Tracker:
             self.dropped_detections += bad
             log.warning("frame %d: dropped %d detection(s) with non-finite or empty boxes", self.frame_index + 1, bad)
             dets = dets.subset(ok)
+        cap = self.config.max_detections
+        if len(dets) > cap:
+            self.dropped_detections += len(dets) - cap
+            log.warning("frame %d: %d detections, only the %d best are used (max_detections)",
+                        self.frame_index + 1, len(dets), cap)
+            dets = dets.subset(np.sort(np.argsort(-dets.scores, kind="stable")[:cap]))
         return dets
 
     def _frame_steps(self, frame_time: float | None) -> int:

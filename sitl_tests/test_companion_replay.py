@@ -150,3 +150,21 @@ def test_outputs_are_complete(replay):
     assert tracks.num_frames == 240 and summary["frames"] == 240
     assert summary["cmc_sources"].get("telemetry", 0) >= 239
     assert json.loads((out / "summary.json").read_text())["frames"] == 240
+
+
+def test_commands_from_a_sender_not_allowed_are_denied(tmp_path):
+    """allowed_senders 255:191 (another component of the GCS): the tlog's 255/190 commands are DENIED."""
+    summary = run_replay(tmp_path, allowed_senders=("255:191",))
+    acks = [(m.command, m.result) for m in read_sent(tmp_path / "companion.tlog") if m.get_type() == "COMMAND_ACK"]
+    assert acks == [(2004, 2), (2010, 2)] and summary["commands"]["denied"] == 2
+    assert all(e["event"] != "point" for e in summary["selection_events"])
+
+
+def test_parse_senders():
+    from companion.app import parse_senders
+
+    assert parse_senders(["255", "250:190", 3]) == ((255, None), (250, 190), (3, None))
+    with pytest.raises(ValueError, match="SYSID or SYSID:COMPID"):
+        parse_senders(["gcs"])
+    with pytest.raises(ValueError, match="1..255"):
+        parse_senders(["0"])

@@ -142,3 +142,10 @@ def test_detections_validate_shapes():
         Detections.from_array(np.zeros((3, 4)))
     with pytest.raises(ValueError, match="must match"):
         Detections(np.zeros((2, 4)), np.zeros(3), np.zeros(2))
+
+
+def test_detections_beyond_max_detections_are_dropped_lowest_scores_first():
+    tr = Tracker(TrackerConfig(max_detections=2))
+    out = tr.update(np.array([box(100, 100, score=0.7), box(300, 100, score=0.95), box(500, 100, score=0.9)]))
+    assert tr.dropped_detections == 1
+    assert sorted(round((t.xyxy[0] + t.xyxy[2]) / 2) for t in out) == [300, 500]
