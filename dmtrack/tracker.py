@@ -87,6 +87,7 @@ class Tracker:
         self._next_id = 1  # owned by this tracker: ids are never reused by it
         self.frame_index = 0
         self._last_time: float | None = None
+        self._assoc_mean: np.ndarray | None = None
         self.dropped_detections = 0  # non-finite or empty boxes rejected so far
 
     @property
@@ -208,14 +209,14 @@ class Tracker:
         t.hist = out.reshape(n, T, 8)
 
     def _predict(self, steps: int) -> None:
-        """Kalman prior for every track, refined by the motion model in one batched call.
+        """Kalman prior for every track, and the motion model's prediction in one batched call.
 
-        The refinement applies to tracks matched in the previous frame: the learned models were
-        trained on histories of observed boxes, and fed their own predictions while a track coasts
-        they drift further than the constant-velocity Kalman prior (bench/RESULTS_ablations.md),
-        so coasting tracks keep the Kalman prediction. The refined box replaces the prior's box;
-        the prior's velocities stay the filter's own, so a poor prediction is not integrated into
-        the next frames' motion.
+        The learned prediction (and its σ) is what association sees: it chooses which detection
+        continues a track. The Kalman filter keeps its own prior for the update, so a poor learned
+        prediction never enters the filter's state or velocity (when it did, the drift compounded
+        and identity switches doubled: bench/RESULTS_ablations.md). It applies to tracks matched in
+        the previous frame, whose histories end in observed boxes as in training; coasting tracks
+        use the Kalman prediction, which drifts less.
         """
         t = self._tracks
         if not len(t):
@@ -231,16 +232,20 @@ class Tracker:
             fresh = np.flatnonzero(t.last_frame == self.frame_index - steps)  # matched last frame
             if len(fresh):
                 state, sigma_fresh = self.motion.predict(t.hist[fresh], t.hist_len[fresh], mean[fresh], sigma_kal[fresh])
-                mean[fresh, :4] = state[:, :4]
+                assoc = mean.copy()
+                assoc[fresh, :4] = state[:, :4]
                 sigma = sigma_kal.copy()
                 sigma[fresh] = sigma_fresh
+                self._assoc_mean = assoc
         t.mean, t.cov, t.sigma = mean, cov, sigma[:, :2]
 
     def _scores(self, dets: Detections, prev_centre: np.ndarray) -> None:
         """Association score, IoU and class-compatibility of all (track, detection) pairs (N, M)."""
         t, cfg = self._tracks, self.config
+        predicted = self._assoc_mean if self._assoc_mean is not None else t.mean
+        self._assoc_mean = None
         self._score, self._iou = association_score(
-            cfg.assoc, state_to_xyxy(t.mean), prev_centre, t.sigma, dets.xyxy,
+            cfg.assoc, state_to_xyxy(predicted), prev_centre, t.sigma, dets.xyxy,
             (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
         )
         self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None

@@ -149,3 +149,32 @@ def test_detections_beyond_max_detections_are_dropped_lowest_scores_first():
     out = tr.update(np.array([box(100, 100, score=0.7), box(300, 100, score=0.95), box(500, 100, score=0.9)]))
     assert tr.dropped_detections == 1
     assert sorted(round((t.xyxy[0] + t.xyxy[2]) / 2) for t in out) == [300, 500]
+
+
+class _Shifted:
+    """A stand-in learned model: the Kalman prior moved by `dx` pixels."""
+
+    history_length = 8
+
+    def __init__(self, dx):
+        self.dx = dx
+        self.calls = []
+
+    def predict(self, histories, lengths, kalman_state, kalman_sigma):
+        self.calls.append(len(histories))
+        state = kalman_state.copy()
+        state[:, 0] += self.dx
+        return state, kalman_sigma
+
+
+def test_learned_prediction_steers_association_but_not_the_filter():
+    frames = [np.array([box(100 + 3 * f, 100)]) for f in range(8)]
+    plain, nudged, wild = Tracker(), Tracker(motion_model=_Shifted(2.0)), Tracker(motion_model=_Shifted(40.0))
+    for d in frames:
+        out_plain, out_nudged, out_wild = plain.update(d), nudged.update(d), wild.update(d)
+    # the filter's posterior is the Kalman one: the model's box only chooses the match
+    np.testing.assert_allclose(nudged._tracks.mean, plain._tracks.mean)
+    assert ids(out_nudged) == [1]
+    assert out_wild == []  # predicted 40 px off (box 20 px wide): IoU gate, no match
+    # only tracks matched in the previous frame are refined (one track from frame 2 on)
+    assert nudged.motion.calls == [1] * 7
