@@ -15,8 +15,8 @@ frame_rate: 30.0
 class_aware: true      # match only detections of the track's class
 duplicate_iou: 0.85
 max_detections: 2000   # per frame, highest scores first; the rest are dropped and counted
-motion: kalman         # kalman | lstm | mamba | deform
-fusion: none           # none | average | gate
+motion: deform         # kalman | lstm | mamba | deform (DeformMamba)
+fusion: gate           # none | average | gate (MotionGate)
 weights: null          # learned weights; null = the shipped ones
 history_length: 8
 std_weight_position: 0.05

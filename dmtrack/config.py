@@ -67,8 +67,8 @@ class TrackerConfig:
     class_aware: bool = True
     duplicate_iou: float = 0.85
     max_detections: int = 2000
-    motion: str = "kalman"
-    fusion: str = "none"
+    motion: str = "deform"
+    fusion: str = "gate"
     weights: str | None = None
     history_length: int = 8
     std_weight_position: float = 1.0 / 20

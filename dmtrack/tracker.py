@@ -228,8 +228,8 @@ class Tracker:
             mean, cov = self.kf.predict(mean, cov)
         sigma_kal = sigma_of(cov)
         sigma = sigma_kal
-        if not isinstance(self.motion, KalmanMotion):
-            fresh = np.flatnonzero(t.last_frame == self.frame_index - steps)  # matched last frame
+        if not isinstance(self.motion, KalmanMotion) and steps == 1:  # the model predicts one frame ahead
+            fresh = np.flatnonzero(t.last_frame == self.frame_index - 1)  # matched in the previous frame
             if len(fresh):
                 state, sigma_fresh = self.motion.predict(t.hist[fresh], t.hist_len[fresh], mean[fresh], sigma_kal[fresh])
                 assoc = mean.copy()

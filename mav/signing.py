@@ -193,7 +193,8 @@ class Signing:
         if target is None:
             return False
         mav = getattr(target, "mav", target)
-        if not isinstance(mav, mavlink.MAVLink):
+        # duck-typed: a MAVLink encoder of whichever dialect module pymavlink loaded for the link
+        if not (hasattr(mav, "signing") and hasattr(mav, "send")):
             raise TypeError(f"Signing.ensure: expected a MAVLink encoder or mavfile, got {type(mav).__name__}")
         if id(mav) in self._applied and mav.signing.secret_key == self._key:
             return False

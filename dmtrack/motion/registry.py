@@ -10,6 +10,9 @@ Learned models import torch lazily, here, so `import dmtrack` and Kalman-only tr
 """
 from __future__ import annotations
 
+from functools import lru_cache
+from pathlib import Path
+
 from dmtrack.motion.base import KalmanMotion, MotionModel
 
 MOTIONS = ("kalman", "lstm", "mamba", "deform")
@@ -33,9 +36,18 @@ def make_motion_model(
         raise ValueError(f"unknown fusion {fusion!r}; valid: {', '.join(FUSIONS)}")
     if motion == "kalman":
         return KalmanMotion(history_length)
-    from dmtrack.motion.learned import LearnedMotion
-    from dmtrack.motion.weights_file import load_weights, shipped_weights
+    from dmtrack.motion.weights_file import shipped_weights
 
     path = weights if weights is not None else shipped_weights(motion)
+    return _learned(motion, fusion, str(Path(path).resolve()), history_length, backend, threads)
+
+
+@lru_cache(maxsize=8)
+def _learned(motion: str, fusion: str, path: str, history_length: int, backend: str, threads: int | None) -> MotionModel:
+    """Built once per process and configuration: loading and tracing cost about a second, and a
+    LearnedMotion keeps no per-track state, so trackers in one thread can share it."""
+    from dmtrack.motion.learned import LearnedMotion
+    from dmtrack.motion.weights_file import load_weights
+
     net, _meta = load_weights(path, predictor=motion, history_length=history_length)
     return LearnedMotion(net, fusion, backend=backend, threads=threads)
