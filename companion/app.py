@@ -24,18 +24,19 @@ import logging
 import math
 import time
 from collections import Counter, deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from dmtrack import Tracker, load_tracker_config
-from dmtrack.geometry.camera import CameraModel, load_camera_yaml
+from dmtrack.geometry.camera import CameraModel
 from dmtrack.geometry.cmc import make_cmc_source
 from dmtrack.geometry.geodetic import ned_to_geodetic
 from dmtrack.geometry.geolocate import geolocate_box
 from dmtrack.types import Detections, Track, TrackState
 
+from companion.outputs import json_default
 from companion.follow import GimbalFollowConfig, VehicleFollowConfig, follow_velocity, gimbal_rates
 from companion.selection import TargetSelection, TargetState
 
@@ -554,7 +555,7 @@ class Companion:
                 except Exception:  # noqa: BLE001 - a failing writer must not hide the others' data
                     log.exception("closing an output failed")
         if self._out is not None:
-            (self._out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+            (self._out / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default))
 
 
 def parse_senders(entries) -> tuple[tuple[int, int | None], ...]:
@@ -596,16 +597,6 @@ def _series_offset(glob, local, t: float, max_gap_s: float = 1.0) -> np.ndarray 
 
 def _fps(source) -> float:
     return float(getattr(getattr(source, "source", source), "fps", 0.0) or 0.0)
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 def _undistort(dets, camera: CameraModel):

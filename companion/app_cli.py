@@ -17,7 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
-import yaml
+from dmtrack.config import ConfigError, read_yaml
 
 from companion.app import FOLLOW_MODES, AppConfig
 from companion.cli.errors import CliError
@@ -76,9 +76,9 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     values: dict = {}
     if args.config:
         try:
-            data = yaml.safe_load(Path(args.config).read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise CliError(f"{args.config}: cannot read: {exc}") from None
+            data = read_yaml(args.config)
+        except ConfigError as exc:
+            raise CliError(str(exc)) from None
         if not isinstance(data, dict):
             raise CliError(f"{args.config}: expected a mapping of options")
         known = {f.name for f in dataclasses.fields(AppConfig)} | {"recording"}

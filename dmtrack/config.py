@@ -118,6 +118,19 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
                           "max_detections >= 1 are required")
 
 
+def read_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; every way it can fail is a ConfigError naming the file (not found or
+    unreadable, not UTF-8 text, not YAML). An empty file is an empty mapping."""
+    try:
+        return yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a UTF-8 text file") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+
+
 def load_tracker_config(path: str | Path | None = None, **overrides: Any) -> TrackerConfig:
     """Read a tracker YAML (a mapping of TrackerConfig fields, or one under a `tracker:` key).
 
@@ -128,14 +141,7 @@ def load_tracker_config(path: str | Path | None = None, **overrides: Any) -> Tra
     source = "TrackerConfig"
     if path is not None:
         source = str(path)
-        try:
-            data = yaml.safe_load(Path(path).read_text()) or {}
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"{path}: not a UTF-8 text file") from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        data = read_yaml(path)
         if isinstance(data, dict) and "tracker" in data:
             data = data["tracker"]
         if not isinstance(data, dict):

@@ -756,15 +756,10 @@ def load_telemetry_config(path) -> TelemetryConfig:
     """TelemetryConfig from a YAML file: its ``telemetry:`` section, or the whole file when absent."""
     from pathlib import Path
 
-    import yaml
-
-    from dmtrack.config import ConfigError
+    from dmtrack.config import read_yaml
 
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from exc
+    data = read_yaml(path)
     if isinstance(data, dict) and "telemetry" in data:
         data = data["telemetry"]
     return telemetry_config_from_dict(data, file=path)

@@ -7,25 +7,17 @@ import os
 import pty
 import socket
 import time
-from pathlib import Path
 
 import pytest
 
 from mav._pymavlink import mavlink
 from mav.commands import CommandConfig, CommandHandler, Reason
 from mav.connection import LinkConfig, MavLink
+from net_helpers import free_port  # noqa: E402
 
 ACC, TMP, DEN = 0, 1, 2
 STOP, POINT = 2010, 2004
 FAST = LinkConfig(reconnect_interval_s=0.05, silence_reopen_s=0.0, link_timeout_s=0.3)
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def heartbeat(src=(1, 1)) -> bytes:

@@ -3,7 +3,6 @@ resolution, the rate limiter, and the handler behind a real UDP link on 127.0.0.
 from __future__ import annotations
 
 import math
-import socket
 import time
 
 import pytest
@@ -13,6 +12,7 @@ from mav.commands import (
     CommandConfig, CommandHandler, Reason, RequestMessage, Resolution, Select, SetInterval, Stop, TokenBucket,
 )
 from mav.connection import MavLink
+from net_helpers import free_port  # noqa: E402
 
 NAN, INF = float("nan"), float("inf")
 ACC, TMP, DEN, UNS, FAIL = 0, 1, 2, 3, 4      # MAV_RESULT values (common.xml)
@@ -284,12 +284,6 @@ def test_rate_limit_configurable():
 
 
 # ---- a real link: GCS (udpout) -> companion (udpin) on 127.0.0.1 --------------------------------------
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def pump(companion, handler, gcs, want, timeout=3.0, resolver_tracks=None):

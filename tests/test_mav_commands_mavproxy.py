@@ -11,7 +11,6 @@ from __future__ import annotations
 import importlib.util
 import os
 import queue
-import socket
 import subprocess
 import sys
 import threading
@@ -22,6 +21,7 @@ import pytest
 from mav.camera_protocol import CameraReporter
 from mav.commands import CommandHandler, Resolution
 from mav.connection import MavLink
+from net_helpers import free_port  # noqa: E402
 
 
 def mavproxy_env() -> dict | None:
@@ -35,14 +35,6 @@ def mavproxy_env() -> dict | None:
 
 ENV = mavproxy_env()
 pytestmark = pytest.mark.skipif(ENV is None, reason="MAVProxy not installed (see the module docstring to run this test)")
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def test_mavproxy_long_commands_get_acks(tmp_path):

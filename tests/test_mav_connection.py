@@ -7,14 +7,7 @@ import time
 import pytest
 
 from mav.connection import LinkConfig, LinkURLError, MavLink, parse_url
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from net_helpers import free_port  # noqa: E402
 
 
 @pytest.mark.parametrize(

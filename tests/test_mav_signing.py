@@ -12,6 +12,7 @@ from mav._pymavlink import mavlink
 from mav.commands import CommandConfig, CommandHandler
 from mav.connection import MavLink
 from mav.signing import Signing, SigningConfig, SigningError, load_key, signing_timestamp
+from net_helpers import free_port  # noqa: E402
 
 KEY = bytes(range(1, 33))
 WRONG = bytes(range(100, 132))
@@ -79,12 +80,6 @@ def test_require_signed_drops_unsigned_commands_in_the_handler():
 
 
 # ---- over a real link ------------------------------------------------------------------------------
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def encoder(key: bytes | None, timestamp: int, link_id: int = 1):

@@ -11,9 +11,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
 
-from dmtrack.config import ConfigError
+from dmtrack.config import ConfigError, read_yaml
 
 __all__ = ["MotionConfig", "OnnxConfig", "DetsConfig", "DetectorConfig", "load_detector_config",
            "DEFAULT_CONFIG_PATH", "detector_config_from_dict"]
@@ -268,12 +267,5 @@ def load_detector_config(path: str | Path | None = None) -> DetectorConfig:
     """Read configs/detector.yaml (None: the defaults). Raises ConfigError naming file and field."""
     if path is None:
         return DetectorConfig()
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a UTF-8 text file") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    data = read_yaml(path)
     return detector_config_from_dict(data, source=str(path))

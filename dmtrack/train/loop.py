@@ -89,10 +89,9 @@ def config_from_dict(d: dict, where: str = "config") -> TrainConfig:
 
 
 def load_train_config(path: str | Path) -> TrainConfig:
-    import yaml
+    from dmtrack.config import read_yaml
 
-    with open(path) as f:
-        return config_from_dict(yaml.safe_load(f) or {}, str(path))
+    return config_from_dict(read_yaml(path), str(path))
 
 
 # --- helpers ------------------------------------------------------------------------------------

@@ -1,9 +1,9 @@
-import os
+"""Fixtures shared by tests/ and sitl_tests/."""
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
