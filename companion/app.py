@@ -43,7 +43,7 @@ from companion.selection import TargetSelection, TargetState
 log = logging.getLogger(__name__)
 
 FOLLOW_MODES = ("off", "gimbal", "vehicle")
-_LATENCY_MIN_PAIRS = 30  # image pairs before an online latency estimate is used (≈ 4 s at 30 fps)
+_LATENCY_MIN_PAIRS = 60  # image pairs before an online latency estimate is used (≈ 2 s at 30 fps: pairs overlap)
 _LATENCY_TELEMETRY_MARGIN_S = 0.02  # a frame goes to the latency estimator once telemetry is this much newer
 
 
@@ -155,6 +155,7 @@ class Companion:
         self.store = TelemetryStore(TelemetryConfig(autopilot=tuple(config.autopilot), gimbal=tuple(config.gimbal)))
         self.cmc = make_cmc_source(config.cmc, pose_provider=self.store.pose_at, camera=camera, latency_s=self.latency)
         self.latency_estimator = None
+        self._latency_adopted = False
         self._latency_queue: deque = deque(maxlen=64)  # frames waiting for telemetry newer than them
         if auto_latency:
             from dmtrack.geometry.latency import LatencyEstimator
@@ -222,15 +223,17 @@ class Companion:
     def _update_latency(self, frame) -> None:
         """Feed the online latency estimator; adopt its value once it is observable.
 
-        A frame is handed to the estimator only once telemetry newer than its stamp has arrived:
-        the estimator compares poses at t − δ for δ ≥ 0, and poses extrapolated past the newest
-        sample (which it would also cache) bias it towards long delays.
+        A frame is handed to the estimator only once every telemetry series a pose is made of
+        (attitude, gimbal, position) has a sample newer than its stamp: the estimator compares
+        poses at t − δ for δ ≥ 0 and caches them, and a pose held or extrapolated past the newest
+        sample biases it (a position held for up to 100 ms between 10 Hz samples moved an
+        80 ms estimate to 88 ms).
         """
         if self.latency_estimator is None:
             return
         q = self._latency_queue
         q.append((frame.time, frame.gray))
-        newest = self.store.attitude.last_time()
+        newest = self.store.newest_complete_time()
         while q and newest is not None and q[0][0] + _LATENCY_TELEMETRY_MARGIN_S <= newest:
             t, gray = q.popleft()
             if self.latency_estimator.add_frame(t, gray):
@@ -239,9 +242,13 @@ class Companion:
     def _adopt_latency(self, frame_index: int) -> None:
         est = self.latency_estimator.estimate
         # Early estimates from a few pairs can look observable on a nearly still camera (a flat cost
-        # with a spurious minimum, seen on the hover demo at 17-20 pairs): adopt from 30 pairs on.
-        if est.n < _LATENCY_MIN_PAIRS or not est.observable or est.value_s is None or abs(est.value_s - self.latency) < 1e-3:
+        # with a spurious minimum, seen on the hover demo at 17-20 pairs): adopt from 60 pairs on,
+        # and change the adopted value only by more than its standard error (no log spam).
+        if est.n < _LATENCY_MIN_PAIRS or not est.observable or est.value_s is None:
             return
+        if abs(est.value_s - self.latency) < max(1e-3, est.stderr_s) and self._latency_adopted:
+            return
+        self._latency_adopted = True
         log.info("frame %d: capture latency %.1f ms (%s)", frame_index, 1000 * est.value_s, est.describe())
         self.latency = float(est.value_s)
         for source in (self.cmc, getattr(self.cmc, "telemetry", None)):

@@ -517,6 +517,15 @@ class TelemetryStore:
             return self._append(self.local, float(unix_time), xyz, generation, "local position", -1)
 
     # -- queries ------------------------------------------------------------------------------------
+    def newest_complete_time(self) -> float | None:
+        """The latest time up to which every non-empty series (attitude, gimbal, local and global
+        position) has samples on both sides: poses at or before it are interpolated, never held
+        or extrapolated. None before the first attitude."""
+        with self._lock:
+            if not len(self.attitude):
+                return None
+            return min(s.last_time() for s in (self.attitude, self.gimbal, self.local, self.global_) if len(s))
+
     def is_stale(self, now: float | None = None) -> bool:
         """True when no attitude was received within ``stale_after_s`` of ``now`` (receive clock;
         default time.time(); in replay pass the replay time)."""

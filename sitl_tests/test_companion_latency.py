@@ -2,7 +2,7 @@
 
 The recordings' camera.yaml files carry no latency_s; the true delay is meta.json
 capture_delay_s. The app feeds the video to dmtrack.geometry.latency.LatencyEstimator against the
-replayed telemetry and adopts the estimate once it is observable (from 30 image pairs on).
+replayed telemetry and adopts the estimate once it is observable (from 60 image pairs on).
 """
 from __future__ import annotations
 
@@ -28,17 +28,24 @@ def run(rec: Path, out: Path) -> dict:
         source.close()
 
 
-@pytest.mark.parametrize("name, tolerance_s", [("aggressive_gimbal", 0.005), ("orbit_track", 0.010)])
-def test_latency_estimated_on_a_moving_camera(tmp_path, name, tolerance_s):
+@pytest.mark.parametrize("name", ["aggressive_gimbal", "orbit_track"])
+def test_latency_estimated_on_a_moving_camera(tmp_path, name):
     rec = ROOT / "sitl_tests" / "recordings" / name
     truth = json.loads((rec / "meta.json").read_text())["capture_delay_s"]
     summary = run(rec, tmp_path)
-    assert summary["latency_estimate"]["pairs"] >= 30
-    # orbit_track's estimate is 37 ms for a true 30 ms: its smooth orbit observes the delay weakly
-    assert summary["capture_latency_s"] == pytest.approx(truth, abs=tolerance_s)
+    assert summary["latency_estimate"]["pairs"] >= 60
+    assert summary["capture_latency_s"] == pytest.approx(truth, abs=0.005)
 
 
-def test_latency_not_invented_on_a_hovering_camera(tmp_path):
-    summary = run(ROOT / "companion" / "data" / "demo", tmp_path)
-    assert summary["latency_estimate"]["observable"] is False
-    assert summary["capture_latency_s"] == 0.0  # nothing adopted: stays at the (logged) default
+def test_latency_on_the_hover_demo_is_right_or_withheld(tmp_path):
+    """The demo hovers, but its airframe vibration (0.04°, 6-14 Hz) turns the camera by ~1 mrad per
+    10 ms of error: weakly observable. Whatever is adopted must be the truth, not a guess."""
+    rec = ROOT / "companion" / "data" / "demo"
+    truth = json.loads((rec / "meta.json").read_text())["capture_delay_s"]
+    summary = run(rec, tmp_path)
+    est = summary["latency_estimate"]
+    if est["observable"]:
+        assert summary["capture_latency_s"] == pytest.approx(truth, abs=0.005)
+        assert est["stderr_s"] <= 0.004
+    else:
+        assert summary["capture_latency_s"] == 0.0  # nothing adopted: stays at the (logged) default

@@ -62,9 +62,47 @@ def test_video_path_recovers_the_recordings_80ms_delay():
             est.add_frame(fr.time, fr.gray)
     e = est.estimate
     assert e.kind == "image" and e.observable, e.describe()
-    assert abs(e.value_s - 0.080) <= 0.008, e.describe()
+    assert abs(e.value_s - 0.080) <= 0.005, e.describe()
     s = est.summary()
     assert s["pairs"] == e.n and s["observable"] is True
+    # overlapping pairs: every frame from the 5th ends one that spans 4 frames
+    spans = np.array([p.t_cur - p.t_prev for p in est._pairs])
+    assert e.n + sum(est.skipped.values()) == len(read_frames_csv(root / "frames.csv")) - 4
+    assert np.allclose(spans, 4 / 30.0, atol=0.006)
+
+
+def test_detection_pairs_overlap_then_thin_out_once_settled(generated):
+    root = generated["aggressive"]
+    cfg = LatencyConfig(settle_min_pairs=40, settle_stderr_s=0.003, settled_every=8)
+    est = LatencyEstimator(load_tlog_store(root / "flight.tlog"), load_camera_yaml(root / "camera.yaml"), cfg)
+    times = read_frames_csv(root / "frames.csv")
+    index = {t: i for i, t in enumerate(times)}
+    for f, d in read_mot_detections(root / "det.txt").by_frame(len(times)):
+        est.add_detections(times[f - 1], d.xyxy, d.scores)
+    ends = np.array([index[p.t_cur] for p in est._pairs])
+    starts = np.array([index[p.t_prev] for p in est._pairs])
+    assert np.all(ends - starts == cfg.det_gap)
+    assert est._settled is not None and est._settled.n >= 40, est.estimate.describe()
+    steps = np.diff(ends)
+    assert np.any(steps == 1)                   # dense while estimating (frames with < 3 boxes leave gaps)
+    late = ends > index[est._pairs[-1].t_cur] - 60
+    assert np.all(ends[late] % 8 == 0)          # one pair every 8 frames once settled
+    assert abs(est.estimate.value_s - 0.05) <= 0.005, est.estimate.describe()
+
+
+def test_two_valleys_are_reported_ambiguous_not_averaged():
+    cam = load_camera_yaml(RECORDINGS / "orbit_track" / "camera.yaml")
+    est = LatencyEstimator(lambda t: None, cam, LatencyConfig(min_pairs=4))
+    g = est.grid
+    from dmtrack.geometry.latency import _Pair
+
+    for k in range(64):   # the first half of the pairs has its minimum at 30 ms, the second at 110 ms
+        centre = 0.030 if k < 32 else 0.110
+        row = np.minimum(1e6 * (g - centre) ** 2, 50.0)          # truncated, as the image/detection costs are
+        est._pairs.append(_Pair(float(k), k + 0.1, "image", np.zeros((1, 2)), np.zeros((1, 2)), row))
+    est._kind = "image"
+    e = est.estimate
+    assert not e.observable and e.value_s is None and e.reason.startswith("ambiguous"), e.describe()
 
 
 def test_batched_homographies_equal_telemetry_homography():
@@ -100,7 +138,8 @@ def test_no_pose_skips_the_pair_and_no_pairs_is_unobservable():
 @pytest.mark.parametrize("kw, match", [
     ({"min_s": 0.2, "max_s": 0.1}, "min_s < max_s"),
     ({"step_s": 0.0}, "step_s"),
-    ({"image_gap": 5, "image_every": 4}, "image_gap"),
+    ({"image_gap": 0}, "image_gap"),
+    ({"settled_every": 0}, "settled_every"),
     ({"grid": (1, 4)}, "grid"),
     ({"smooth_s": -1.0}, "smooth_s"),
 ])

@@ -267,3 +267,16 @@ def test_global_position_only_gives_global_frame_and_relative_alt():
     # no GPS fix (0, 0) is not a position
     assert not store.handle(ap(mavlink.MAVLink_global_position_int_message(3100, 0, 0, 0, 0, 0, 0, 0, 0), 3.1 + OFFSET))
     assert store.dropped["no_fix"] == 1
+
+
+def test_newest_complete_time_is_the_oldest_series_end():
+    store = TelemetryStore()
+    assert store.newest_complete_time() is None
+    for k in range(11):
+        store.add_attitude(100.0 + 0.01 * k, (1.0, 0.0, 0.0, 0.0))     # 100 Hz up to 100.10
+    assert store.newest_complete_time() == pytest.approx(100.10)
+    store.add_local_position(100.0, (0.0, 0.0, -30.0))
+    store.add_local_position(100.05, (1.0, 0.0, -30.0))                 # 10-20 Hz position ends earlier
+    assert store.newest_complete_time() == pytest.approx(100.05)
+    # poses up to it are interpolated, past it the position is held
+    assert store.pose_at(100.05).position_ned[0] == pytest.approx(1.0)

@@ -89,11 +89,16 @@ class LatencyConfig:
                                  sample intervals (20 ms: 50 Hz gimbal, 100 Hz attitude) removes the ripple
                                  that interpolating noisy samples puts on C with that period; 0 disables
     fit_halfwidth_s       float  the parabola is fitted to the smoothed C within ± this of its minimum
-    image_every           int    image path: a pair starts every ``image_every`` frames (cost vs. data)
+    image_every           int    image path: a pair ends every ``image_every`` frames (the stride). Pairs
+                                 may overlap (every < gap): each has its own telemetry noise, so dense
+                                 pairs cut the standard error ~2× against every = gap (bench_latency.py)
     image_gap             int    image path: a pair spans this many frames (k−gap → k); the rotation
-                                 *change* over a longer baseline carries more signal than one frame's;
-                                 gap = every: each pair's last frame is the next one's first (poses reused)
+                                 *change* over a longer baseline carries more signal than one frame's
     det_every, det_gap    int    the same for detection pairs (objects' own motion grows with the gap)
+    settle_stderr_s       float  once the estimate is observable with a standard error at most this,
+    settle_min_pairs      int    over at least this many pairs, ...
+    settled_every         int    ... pairs end only every ``settled_every`` frames: slow refinement at a
+                                 fraction of the cost (the image path's sparse flow is most of it)
     max_pairs             int    sliding window of pairs kept (older ones are dropped: slow refinement)
     min_pairs             int    fewer pairs → unobservable
     grid                  (int, int)  image path: points per row / column of the comparison grid
@@ -118,11 +123,14 @@ class LatencyConfig:
     step_s: float = 0.002
     smooth_s: float = 0.020
     fit_halfwidth_s: float = 0.006
-    image_every: int = 4
+    image_every: int = 1
     image_gap: int = 4
-    det_every: int = 2
+    det_every: int = 1
     det_gap: int = 2
-    max_pairs: int = 400
+    settle_stderr_s: float = 0.0015
+    settle_min_pairs: int = 300
+    settled_every: int = 8
+    max_pairs: int = 1200
     min_pairs: int = 15
     grid: tuple = (6, 4)
     grid_margin: float = 0.1
@@ -144,15 +152,13 @@ class LatencyConfig:
         if self.smooth_s < 0:
             raise ValueError(f"LatencyConfig.smooth_s must be >= 0, got {self.smooth_s!r}")
         for name in ("step_s", "fit_halfwidth_s", "cap_px", "min_sensitivity_mrad",
-                     "max_stderr_s", "confidence_scale_s"):
+                     "max_stderr_s", "confidence_scale_s", "settle_stderr_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LatencyConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.fit_halfwidth_s < self.step_s:
             raise ValueError("LatencyConfig.fit_halfwidth_s must be >= step_s (the parabola needs 3 samples)")
-        if not 1 <= self.image_gap <= self.image_every or not 1 <= self.det_gap <= self.det_every:
-            raise ValueError(f"LatencyConfig: need 1 <= image_gap <= image_every and 1 <= det_gap <= det_every, got "
-                             f"{self.image_gap}, {self.image_every}, {self.det_gap}, {self.det_every}")
-        for name in ("image_every", "det_every", "max_pairs", "min_pairs", "min_boxes", "max_boxes", "jackknife_blocks"):
+        for name in ("image_every", "image_gap", "det_every", "det_gap", "settled_every", "settle_min_pairs", "max_pairs", "min_pairs",
+                     "min_boxes", "max_boxes", "jackknife_blocks"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"LatencyConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         if len(self.grid) != 2 or min(self.grid) < 2:
@@ -258,8 +264,10 @@ class LatencyEstimator:
         self._image_config = image_config
         self._image = None                 # ImageMotionEstimator, made on the first add_frame
         self._frames = 0
-        self._prev_time: float | None = None
-        self._prev_dets: tuple[float, np.ndarray] | None = None
+        self._chain_time: list = []        # image path: per flow chain, the stamp of its anchor frame
+        self._recent: dict = {}            # detections path: frame index → (stamp, centres) of pair starts
+        self._settled: LatencyEstimate | None = None   # the estimate that settled it (None: dense pairs)
+        self._checked_at = -1
 
     # -- feeding ----------------------------------------------------------------------------------
     @property
@@ -276,30 +284,55 @@ class LatencyEstimator:
         self.skipped[why] = self.skipped.get(why, 0) + 1
         return False
 
+    def _stride(self, every: int) -> int:
+        """Frames between pair ends: ``every`` while estimating, ``settled_every`` once settled.
+
+        Settled = observable, standard error ≤ ``settle_stderr_s`` and at least ``settle_min_pairs``
+        pairs (a jackknife over few pairs is optimistic); a settled estimate whose standard error grows
+        past 2 × ``settle_stderr_s`` (or that becomes unobservable) goes back to dense pairs."""
+        c = self.config
+        if c.settled_every != every and self._pairs and len(self._pairs) != self._checked_at and len(self._pairs) % 16 == 0:
+            self._checked_at = len(self._pairs)
+            e = self.estimate
+            if self._settled is None:
+                if e.observable and e.stderr_s <= c.settle_stderr_s and e.n >= c.settle_min_pairs:
+                    self._settled = e
+                    log.info("latency estimate settled: %s; a new pair every %d frames from now", e.describe(), c.settled_every)
+            elif not (e.observable and e.stderr_s <= 2 * c.settle_stderr_s):
+                self._settled = None
+                log.info("latency estimate no longer settled (%s); dense pairs again", e.describe())
+        return c.settled_every if self._settled is not None else every
+
     def add_frame(self, unix_time: float, gray) -> bool:
-        """A video frame (stamp, gray (H, W) uint8), every frame in order. A pair starts every
-        ``image_every`` frames and ends ``image_gap`` frames later, where the sparse-flow homography
-        between the two is measured and added. Returns True when a pair was added."""
+        """A video frame (stamp, gray (H, W) uint8), every frame in order. Frame k ends the pair
+        (k − ``image_gap``, k) when k is a multiple of the stride (``image_every``; ``settled_every``
+        once settled): ``image_gap`` sparse-flow chains, each seeing every ``image_gap``-th frame, so a
+        frame costs one corner detection + one flow at most. Returns True when a pair was added."""
         c = self.config
         if self._image is None:
             from dmtrack.geometry.image_cmc import ImageMotionConfig, ImageMotionEstimator
 
-            self._image = ImageMotionEstimator(self._image_config or ImageMotionConfig(), self.camera)
+            cfg = self._image_config or ImageMotionConfig()
+            self._image = [ImageMotionEstimator(cfg, self.camera) for _ in range(c.image_gap)]
+            self._chain_time = [None] * c.image_gap
         f = self._frames
         self._frames += 1
-        phase = f % c.image_every
-        if phase == 0 and self._prev_time is None:
-            self._image.push(gray)                       # anchor: the pair's first frame
-            self._prev_time = float(unix_time)
+        j = f % c.image_gap                          # chain j sees frames j, j + gap, j + 2 gap, ...
+        stride = self._stride(c.image_every)
+        chain, t_prev = self._image[j], self._chain_time[j]
+        is_end = t_prev is not None and f % stride == 0
+        starts = (f + c.image_gap) % stride == 0     # a pair ends gap frames later: keep this frame
+        if not (is_end or starts):
+            self._chain_time[j] = None
             return False
-        if phase != c.image_gap % c.image_every or self._prev_time is None:
+        if not is_end:
+            chain.push(gray)
+            self._chain_time[j] = float(unix_time)
             return False
-        t_prev, self._prev_time = self._prev_time, None
-        H = self._image.update(gray)
-        if c.image_gap == c.image_every:                     # this frame is the next pair's anchor too
-            self._prev_time = float(unix_time)
+        H = chain.update(gray)                       # also keeps this frame as the chain's next anchor
+        self._chain_time[j] = float(unix_time) if starts else None
         if H is None:
-            return self._skip(f"image: {self._image.last.reason}")
+            return self._skip(f"image: {chain.last.reason}")
         return self.add_pair(t_prev, unix_time, H)
 
     def add_pair(self, t_prev: float, t_cur: float, H_img: np.ndarray) -> bool:
@@ -314,15 +347,14 @@ class LatencyEstimator:
 
     def add_detections(self, unix_time: float, xyxy: np.ndarray, scores: np.ndarray | None = None) -> bool:
         """One frame's boxes (M, 4) xyxy in image pixels (undistorted here when the camera has
-        ``dist``), every frame in order. A pair starts every ``det_every`` frames and ends
-        ``det_gap`` frames later. Returns True when a pair was added."""
+        ``dist``), every frame in order. Frame k ends the pair (k − ``det_gap``, k) when k is a
+        multiple of the stride (``det_every``; ``settled_every`` once settled). Returns True when a
+        pair was added."""
         c = self.config
         f = self._frames
         self._frames += 1
-        phase = f % c.det_every
-        start, end = phase == 0, phase == c.det_gap % c.det_every
-        if not (start or end):
-            return False
+        stride = self._stride(c.det_every)
+        is_end, starts = f % stride == 0, (f + c.det_gap) % stride == 0
         boxes = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4)
         if scores is not None:
             s = np.asarray(scores, dtype=np.float64).reshape(-1)
@@ -333,13 +365,13 @@ class LatencyEstimator:
         centres = 0.5 * (boxes[:, :2] + boxes[:, 2:])                          # (M, 2)
         if getattr(self.camera, "has_distortion", False) and len(centres):
             centres = self.camera.undistort_pixels(centres)
-        added = False
-        if end and self._prev_dets is not None:
-            (t0, P), self._prev_dets = self._prev_dets, None
-            added = self.add_detection_pair(t0, P, unix_time, centres)
-        if start:
-            self._prev_dets = (float(unix_time), centres)
-        return added
+        prev = self._recent.get(f - c.det_gap)
+        self._recent = {k: v for k, v in self._recent.items() if k > f - c.det_gap}
+        if starts:
+            self._recent[f] = (float(unix_time), centres)
+        if is_end and prev is not None:
+            return self.add_detection_pair(prev[0], prev[1], unix_time, centres)
+        return False
 
     def add_detection_pair(self, t_prev: float, centres_prev: np.ndarray, t_cur: float, centres_cur: np.ndarray) -> bool:
         """Box centres (M, 2) / (M', 2) (undistorted px) of two consecutive frames."""
@@ -480,12 +512,15 @@ class LatencyEstimator:
         sens_mrad = 1000.0 * sens / self._H.K[0, 0]                            # the same as an angle
         # delete-one-block jackknife over contiguous blocks of pairs
         B = min(c.jackknife_blocks, n)
-        stderr = math.inf
+        stderr, far = math.inf, []
         if B >= 2:
             blocks = np.array_split(np.arange(n), B)
             total = F.sum(axis=0)
-            vals = np.array([self._fit((total - F[b].sum(axis=0)) / (n - len(b)), near=value)[0] for b in blocks])
+            loo = [(total - F[b].sum(axis=0)) / (n - len(b)) for b in blocks]
+            vals = np.array([self._fit(C, near=value)[0] for C in loo])
             stderr = float(math.sqrt((B - 1) / B * np.sum((vals - vals.mean()) ** 2)))
+            # a second valley: some leave-one-block-out cost has its global minimum elsewhere
+            far = [g for g in (self._fit(C)[0] for C in loo) if abs(g - value) > c.jackknife_window_s]
         conf = 1.0 / (1.0 + (stderr / c.confidence_scale_s) ** 2) * min(1.0, sens_mrad / c.min_sensitivity_mrad) ** 2
         if n < c.min_pairs:
             reason = f"only {n} pairs (< {c.min_pairs})"
@@ -494,6 +529,9 @@ class LatencyEstimator:
                       f"(< {c.min_sensitivity_mrad} mrad), e.g. hovering")
         elif not interior:
             reason = f"cost minimum at the edge of the searched range [{1000 * c.min_s:.0f}, {1000 * c.max_s:.0f}] ms"
+        elif far:
+            reason = (f"ambiguous: without one block of pairs the cost minimum moves to {1000 * far[0]:.1f} ms "
+                      f"(vs {1000 * value:.1f} ms)")
         elif not stderr <= c.max_stderr_s:
             reason = f"standard error {1000 * stderr:.1f} ms > {1000 * c.max_stderr_s:.1f} ms"
         else:
