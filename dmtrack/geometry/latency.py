@@ -76,7 +76,6 @@ log = logging.getLogger(__name__)
 __all__ = ["LatencyConfig", "LatencyEstimate", "LatencyEstimator", "KINDS"]
 
 KINDS = ("image", "detections")
-_MISSING = object()
 
 
 @dataclass(frozen=True)
@@ -217,6 +216,50 @@ class _Pair:
     row: np.ndarray          # (n_grid,) c_p on the candidate grid
 
 
+class _PoseGrid:
+    """Camera states on the uniform time grid t_i = i · step, each queried from the provider once.
+
+    Ring arrays of ``size`` slots (slot = i mod size; ``idx`` says which i a slot holds): a frame's
+    candidate window [t − max_s, t] overlaps the previous frame's, so only ≈ frame interval / step
+    samples are new per frame, and a window is one fancy-indexing slice, not a Python loop.
+    ``frame``: 0 local / 1 global position frame, −1 no position or no height.
+    """
+
+    _FRAMES = {"local": 0, "global": 1}
+
+    def __init__(self, provider: Callable, homography: TelemetryHomography, step: float, size: int = 8192) -> None:
+        self.provider, self._H, self.step, self.size = provider, homography, step, size
+        self.idx = np.full(size, np.iinfo(np.int64).min, dtype=np.int64)
+        self.ok = np.zeros(size, dtype=bool)
+        self.q = np.zeros((size, 4))
+        self.c = np.zeros((size, 3))
+        self.h = np.zeros(size)
+        self.frame = np.full(size, -1, dtype=np.int64)
+
+    def _fill(self, i: int, slot: int) -> None:
+        pose = self.provider(i * self.step)
+        self.idx[slot] = i
+        self.ok[slot] = pose is not None
+        if pose is None:
+            return
+        self.q[slot] = _quat(self._H.camera_rotation(pose))                    # R_ned_cam as (w, x, y, z)
+        has_pos = pose.position_ned is not None and pose.height_agl is not None
+        self.frame[slot] = self._FRAMES.get(pose.position_frame, -1) if has_pos else -1
+        if has_pos:
+            self.c[slot] = pose.position_ned
+            self.h[slot] = float(pose.height_agl)
+
+    def fetch(self, lo: int, hi: int):
+        """(q (S, 4), c (S, 3), h (S,), frame (S,)) for grid indices lo..hi, or None when a pose is missing."""
+        ids = np.arange(lo, hi + 1)
+        slots = ids % self.size
+        for k in np.flatnonzero(self.idx[slots] != ids):
+            self._fill(int(ids[k]), int(slots[k]))
+        if not self.ok[slots].all():
+            return None
+        return self.q[slots], self.c[slots], self.h[slots], self.frame[slots]
+
+
 class LatencyEstimator:
     """Online estimate of ``latency_s`` from image pairs or detection pairs (module docstring).
 
@@ -250,7 +293,7 @@ class LatencyEstimator:
         n = int(math.floor((c.max_s - c.min_s) / c.step_s + 1e-9)) + 1
         self.grid = c.min_s + c.step_s * np.arange(n)
         self._kernel = _boxcar(c.smooth_s, c.step_s)
-        self._cache: dict = {}             # grid index i → camera state at i·step_s (see _sample)
+        self._poses = _PoseGrid(pose_provider, self._H, c.step_s)
         self._pairs: deque[_Pair] = deque(maxlen=int(c.max_pairs))
         self._kind: str | None = None
         self._cached: LatencyEstimate | None = None
@@ -393,48 +436,29 @@ class LatencyEstimator:
         return True
 
     # -- cost -------------------------------------------------------------------------------------
-    def _sample(self, i: int):
-        """Camera state at grid time i·step_s: (q_ned_cam (4,), c (3,) | None, height | None, frame) or None."""
-        hit = self._cache.get(i, _MISSING)
-        if hit is not _MISSING:
-            return hit
-        pose = self.provider(i * self.config.step_s)
-        val = None
-        if pose is not None:
-            R = self._H.camera_rotation(pose)                                  # R_ned_cam (3, 3)
-            c = None if pose.position_ned is None else np.asarray(pose.position_ned, dtype=np.float64)
-            val = (_quat(R), c, pose.height_agl, pose.position_frame)
-        if len(self._cache) > 4096:                                            # offline runs go forward in time
-            lo = i - int(round(2.0 / self.config.step_s)) - len(self.grid)
-            self._cache = {k: v for k, v in self._cache.items() if k >= lo}
-        self._cache[i] = val
-        return val
-
     def _states(self, t: float):
-        """Camera states at t − δ_j for every candidate: q (n, 4), c (n, 3), h (n,), translation ok (n,),
-        interpolated between the cached grid samples (nlerp; the grid is the candidates' step)."""
+        """Camera states at t − δ_j for every candidate: q (n, 4), c (n, 3), h (n,), position frame,
+        interpolated between the cached grid samples (nlerp; the grid is the candidates' step).
+        c and h are None when a sample has no position or the samples mix position frames."""
         step = self.config.step_s
         x = (t - self.grid) / step                                             # (n,) grid coordinates
         i0 = np.floor(x).astype(np.int64)
         a = x - i0
-        lo, hi = int(i0.min()), int(i0.max()) + 1
-        samples = [self._sample(i) for i in range(lo, hi + 1)]
-        if any(v is None for v in samples):
+        lo = int(i0.min())
+        g = self._poses.fetch(lo, int(i0.max()) + 1)
+        if g is None:
             return None
-        Q = np.array([v[0] for v in samples])                                  # (S, 4)
-        has_pos = all(v[1] is not None and v[2] is not None for v in samples) and len({v[3] for v in samples}) == 1
+        Q, C, Hh, frames = g                                                   # (S, 4), (S, 3), (S,), (S,)
         k0 = i0 - lo
         q0, q1 = Q[k0], Q[k0 + 1]
         q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)   # shortest arc
         q = (1 - a)[:, None] * q0 + a[:, None] * q1
         q /= np.linalg.norm(q, axis=1, keepdims=True)
-        if not has_pos:
-            return q, None, None, samples[0][3]
-        C = np.array([v[1] for v in samples])
-        Hh = np.array([float(v[2]) for v in samples])
+        if frames[0] < 0 or np.any(frames != frames[0]):
+            return q, None, None, None
         c = (1 - a)[:, None] * C[k0] + a[:, None] * C[k0 + 1]
         h = (1 - a) * Hh[k0] + a * Hh[k0 + 1]
-        return q, c, h, samples[0][3]
+        return q, c, h, int(frames[0])
 
     def homographies(self, t_prev: float, t_cur: float) -> np.ndarray | None:
         """H_tel(δ_j) (n, 3, 3) for every candidate, or None when a pose is missing.
