@@ -7,16 +7,21 @@ A frame stamped ``t_k`` was exposed at ``τ_k = t_k − δ`` (DESIGN.md §2, "Ti
 
 and δ is the value that makes it agree best with what the images (or the detections) show.
 
-Observations (one per frame pair k−1 → k, a subsample of the frames)
---------------------------------------------------------------------
-``image``       H_img (3, 3): the sparse-flow homography of the image fallback
+Observations (one per frame pair k−g → k)
+-----------------------------------------
+A pair ends at every frame while estimating (``image_every`` / ``det_every`` = 1) and spans g frames
+(``image_gap`` 4 / ``det_gap`` 2): overlapping pairs still carry independent telemetry noise, so
+they halve the standard error against disjoint ones. Once the estimate has *settled* (observable,
+standard error ≤ ``settle_stderr_s`` over ≥ ``settle_min_pairs`` pairs) a pair ends only every
+``settled_every`` frames: a slow refinement at an eighth of the cost.
+``image``       H_img (3, 3): the sparse-flow homography of the image fallback between frames k−g and k
                 (:class:`~dmtrack.geometry.image_cmc.ImageMotionEstimator`). Residuals on a grid of
                 G points x_g spread over the image::
 
                     e_g(δ) = π(H_tel(δ) x_g) − π(H_img x_g)            (G, 2) px
                     c(δ)   = min(median_g |e_g(δ)|², cap²)             px²
 
-``detections``  box centres P (M, 2) of frame k−1 and Q (M', 2) of frame k. Most boxes move with
+``detections``  box centres P (M, 2) of frame k−g and Q (M', 2) of frame k. Most boxes move with
                 the camera (static objects; the objects' own motion does not depend on δ), so::
 
                     d_i(δ) = min_j |π(H_tel(δ) p_i) − q_j|             nearest-neighbour distance
@@ -47,16 +52,20 @@ image: the signal. A hovering camera barely rotates between frames, so √a ≈ 
 contiguous blocks of pairs, ``σ² = (B−1)/B Σ_b (δ̂_(b) − δ̄)²`` (model-free; covers correlated pairs).
 ``confidence = 1 / (1 + (stderr_s / confidence_scale_s)²) · min(1, sensitivity_mrad / min_sensitivity_mrad)²``
 (``sensitivity_mrad = sensitivity_px / fx``: independent of the resolution).
-``observable`` requires ``n ≥ min_pairs``, ``sensitivity_mrad ≥ min_sensitivity_mrad``,
-``stderr_s ≤ max_stderr_s`` and a minimum inside the searched range; otherwise ``value_s`` is None
-(the estimator does not invent a value) and ``reason`` says why.
+``observable`` requires ``n ≥ min_pairs``, ``sensitivity_mrad ≥ min_sensitivity_mrad``, a minimum
+inside the searched range, no second valley (every leave-one-block-out cost has its *global*
+minimum within ``jackknife_window_s`` of the full one) and ``stderr_s ≤ max_stderr_s``; otherwise
+``value_s`` is None (the estimator does not invent a value) and ``reason`` says why.
 
 Cost: the provider is queried on a uniform time grid of step ``step_s`` (cached: consecutive frames'
 windows ``[t − max_s, t]`` overlap, so a frame costs ≈ (frame interval / step) new queries, not one per
 candidate); the camera attitude at ``t − δ_j`` is the normalised lerp of the two grid samples around
 it (2 ms apart: equal to slerp to 1e-8), positions linear; the 76 homographies of a pair are one
-batched numpy expression. See bench/bench_latency.py for ms per frame. No MAVLink here: poses come
-from a *pose provider* ``provider(unix_time) -> CameraPose | None`` (mav.telemetry.TelemetryStore).
+batched numpy expression. At 640×360 a dense image pair costs ≈ 5 ms (sparse flow ≈ 3, poses and
+rows ≈ 2), a settled frame ≈ 0.6 ms on average; see bench/bench_latency.py. A provider must answer
+only for times its telemetry has passed (a held or extrapolated pose would be cached: the app feeds
+a frame once ``TelemetryStore.newest_complete_time()`` is past it). No MAVLink here: poses come from a
+*pose provider* ``provider(unix_time) -> CameraPose | None`` (mav.telemetry.TelemetryStore).
 """
 from __future__ import annotations
 
@@ -550,7 +559,7 @@ class LatencyEstimator:
             reason = f"only {n} pairs (< {c.min_pairs})"
         elif sens_mrad < c.min_sensitivity_mrad:
             reason = (f"the camera barely rotates: a 10 ms error moves the image {sens:.2f} px = {sens_mrad:.2f} mrad "
-                      f"(< {c.min_sensitivity_mrad} mrad), e.g. hovering")
+                      f"(< {c.min_sensitivity_mrad} mrad): hovering, or a gimbal holding the view steady")
         elif not interior:
             reason = f"cost minimum at the edge of the searched range [{1000 * c.min_s:.0f}, {1000 * c.max_s:.0f}] ms"
         elif far:
