@@ -234,7 +234,12 @@ class Companion:
         q = self._latency_queue
         q.append((frame.time, frame.gray))
         newest = self.store.newest_complete_time()
-        while q and newest is not None and q[0][0] + _LATENCY_TELEMETRY_MARGIN_S <= newest:
+        # At most one frame per loop iteration (two when the queue fills up): frames are released in
+        # bursts when a 10 Hz position sample arrives, and a burst of dense sparse-flow pairs would
+        # stall this frame's reports (p90 frame → report latency 44 ms instead of 10 at 1280x720).
+        budget = 1 if len(q) < q.maxlen // 2 else 2
+        while budget and q and newest is not None and q[0][0] + _LATENCY_TELEMETRY_MARGIN_S <= newest:
+            budget -= 1
             t, gray = q.popleft()
             if self.latency_estimator.add_frame(t, gray):
                 self._adopt_latency(frame.index)
