@@ -46,9 +46,12 @@ def test_detections_path_recovers_a_known_delay(generated):
     assert e.kind == "detections" and e.confidence > 0.5 and e.n >= 15
 
 
-def test_hover_is_reported_unobservable_or_low_confidence(generated):
+def test_hover_is_withheld_or_right_and_never_confident(generated):
+    """Hover: the airframe vibration makes the delay weakly observable. A value, if any, must be the
+    truth (not a guess), and the confidence must say the signal is weak."""
     e = _estimate_from_dets(generated["hover"])
-    assert (not e.observable and e.value_s is None) or e.confidence < 0.5, e.describe()
+    assert (not e.observable and e.value_s is None) or abs(e.value_s - 0.05) <= 0.005, e.describe()
+    assert e.confidence < 0.7, e.describe()
     assert e.sensitivity_mrad < 1.0, e.describe()     # a hovering camera barely rotates
 
 
