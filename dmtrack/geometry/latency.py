@@ -102,6 +102,8 @@ class LatencyConfig:
                                  pairs cut the standard error ~2× against every = gap (bench_latency.py)
     image_gap             int    image path: a pair spans this many frames (k−gap → k); the rotation
                                  *change* over a longer baseline carries more signal than one frame's
+    image_width_px        int    image path: sparse flow at about this width (scale ≤ 0.5; an explicit
+                                 ``image_config`` overrides it)
     det_every, det_gap    int    the same for detection pairs (objects' own motion grows with the gap)
     settle_stderr_s       float  once the estimate is observable with a standard error at most this,
     settle_min_pairs      int    over at least this many pairs, ...
@@ -133,6 +135,7 @@ class LatencyConfig:
     fit_halfwidth_s: float = 0.006
     image_every: int = 1
     image_gap: int = 4
+    image_width_px: int = 320
     det_every: int = 1
     det_gap: int = 2
     settle_stderr_s: float = 0.0015
@@ -165,7 +168,7 @@ class LatencyConfig:
                 raise ValueError(f"LatencyConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.fit_halfwidth_s < self.step_s:
             raise ValueError("LatencyConfig.fit_halfwidth_s must be >= step_s (the parabola needs 3 samples)")
-        for name in ("image_every", "image_gap", "det_every", "det_gap", "settled_every", "settle_min_pairs", "max_pairs", "min_pairs",
+        for name in ("image_every", "image_gap", "image_width_px", "det_every", "det_gap", "settled_every", "settle_min_pairs", "max_pairs", "min_pairs",
                      "min_boxes", "max_boxes", "jackknife_blocks"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"LatencyConfig.{name} must be >= 1, got {getattr(self, name)!r}")
@@ -364,7 +367,9 @@ class LatencyEstimator:
         if self._image is None:
             from dmtrack.geometry.image_cmc import ImageMotionConfig, ImageMotionEstimator
 
-            cfg = self._image_config or ImageMotionConfig()
+            # the offset needs the global motion on 24 grid points, not the CMC's precision: flow at
+            # ≈ image_width_px wide (1280×720: 8.4 → 4 ms per pair, same estimates; bench_latency.py)
+            cfg = self._image_config or ImageMotionConfig(scale=min(0.5, c.image_width_px / self.camera.width))
             self._image = [ImageMotionEstimator(cfg, self.camera) for _ in range(c.image_gap)]
             self._chain_time = [None] * c.image_gap
         f = self._frames
