@@ -33,6 +33,9 @@ __all__ = [
     "euler_to_quat",
     "quat_multiply",
     "quat_slerp",
+    "quat_conj",
+    "quat_log",
+    "quat_exp",
     "wrap_angle",
 ]
 
@@ -213,6 +216,33 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, t) -> np.ndarray:
     w1 = np.where(small, t, np.sin(t * omega) / safe)
     q = w0 * q0 + w1 * q1
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    """Conjugate (w, −x, −y, −z) of (..., 4) quaternions: the inverse rotation of a unit quaternion."""
+    return np.asarray(q, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector r = θ·n (..., 3) of unit quaternions (..., 4), |θ| ≤ π (shortest arc).
+
+    q = (cos(θ/2), sin(θ/2)·n)  →  r = 2·atan2(|v|, w)·v/|v|  with v = (x, y, z); q and −q give the
+    same r (w < 0 is flipped first); r → 2·v as |v| → 0.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    q = np.where(q[..., :1] < 0.0, -q, q)
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    k = np.where(s > 1e-12, 2.0 * np.arctan2(s, q[..., :1]) / np.maximum(s, 1e-300), 2.0)
+    return v * k
+
+
+def quat_exp(r: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors r = θ·n (..., 3): (cos(θ/2), sin(θ/2)·n); inverse of quat_log."""
+    r = np.asarray(r, dtype=np.float64)
+    a = np.linalg.norm(r, axis=-1, keepdims=True)
+    k = np.where(a > 1e-12, np.sin(0.5 * a) / np.maximum(a, 1e-300), 0.5)
+    return np.concatenate([np.cos(0.5 * a), r * k], axis=-1)
 
 
 def wrap_angle(angle):
