@@ -32,6 +32,17 @@ samples carry a *generation* number); a short hold past the newest sample (``max
 constant body rate). Position and height by linear interpolation. The answer is a
 :class:`PoseQuery` with ``pose`` (``None`` when there is none) and ``reason``.
 
+Smoothing (``smooth_attitude``, ``smooth_position``, ``smooth_gimbal``; :class:`SeriesSmoother`,
+:mod:`dmtrack.geometry.smoothing`): the samples that are interpolated are first smoothed by a local
+polynomial whose window and degree are chosen per block of samples from the data (leave-one-out
+cross-validation against the raw samples' expected error, from a difference-based noise
+estimate), the attitude after removing what the ATTITUDE body rates explain (rate-aided), so white
+sample noise no longer reaches the CMC homography while real vibration does; noise-free samples are
+kept as they are. A sample's smoothed value is final once about 1.5·``smooth_block`` +
+``smooth_max_halfwidth`` newer samples have arrived; the newest samples are smoothed one-sidedly
+with what has arrived (no latency is added; those answers may still move by a fraction of the
+noise as later samples come in).
+
 ``is_stale(now)``: no attitude *received* for longer than ``stale_after_s`` on the receive clock
 (this computer's, or the tlog's record stamps in replay).
 """
@@ -102,6 +113,17 @@ class TelemetryConfig:
     pending_max        int    samples queued while the boot → UNIX mapping is not known yet
     time               TimeSyncConfig  boot → UNIX mapping (source, windows, reboot threshold)
     log_every          int    a repeated problem is logged the first time and then every Nth time
+    smooth_attitude    bool   smooth the attitude samples before interpolating (module docstring):
+                              removes white angle noise, keeps vibration; False: the raw samples
+    smooth_rates       bool   let the ATTITUDE / ATTITUDE_QUATERNION body rates carry the fast motion
+                              (rate-aided); False: the angles alone are smoothed
+    smooth_position    bool   the same smoothing (without rates) of LOCAL_POSITION_NED and
+                              GLOBAL_POSITION_INT (north, east, down, relative_alt)
+    smooth_gimbal      bool   the same smoothing (without rates) of the gimbal attitude samples
+    smooth_block       int    samples per window choice (scored over them and half a block each side);
+                              more: a steadier choice, fewer: a quicker reaction to a change of regime
+    smooth_max_halfwidth int  widest window tried, samples each side (of smoothing.HALFWIDTHS); also the
+                              number of newer samples after which a smoothed value is final
     """
 
     stale_after_s: float = 0.5
@@ -117,6 +139,12 @@ class TelemetryConfig:
     pending_max: int = 2048
     time: TimeSyncConfig = field(default_factory=TimeSyncConfig)
     log_every: int = 100
+    smooth_attitude: bool = True
+    smooth_rates: bool = True
+    smooth_position: bool = True
+    smooth_gimbal: bool = True
+    smooth_block: int = 32
+    smooth_max_halfwidth: int = 32
 
     def __post_init__(self) -> None:
         for name in ("stale_after_s", "max_extrapolate_s", "position_max_gap_s", "gimbal_max_gap_s", "position_max_speed_mps"):
@@ -135,6 +163,13 @@ class TelemetryConfig:
             raise ValueError(f"TelemetryConfig.gimbal_clock: {self.gimbal_clock!r} is not one of own, autopilot")
         if self.height_source not in ("auto", "relative_alt", "local_z"):
             raise ValueError(f"TelemetryConfig.height_source: {self.height_source!r} is not one of auto, relative_alt, local_z")
+        for name in ("smooth_attitude", "smooth_rates", "smooth_position", "smooth_gimbal"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"TelemetryConfig.{name} must be true or false, got {getattr(self, name)!r}")
+        for name, lo in (("smooth_block", 4), ("smooth_max_halfwidth", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"TelemetryConfig.{name} must be an integer >= {lo}, got {v!r}")
 
 
 class TimeSeries:
@@ -142,6 +177,11 @@ class TimeSeries:
 
     Stored in arrays of 2·capacity; when the end is reached the newest ``capacity`` rows move to
     the front (amortised O(1) append, contiguous views for ``np.searchsorted``).
+
+    Every sample also has an absolute index (0 for the first ever appended): ``first_index`` is
+    that of ``times[0]``, ``end_index`` one past the newest. A clock step that removes samples
+    (see :meth:`append`) counts in ``cuts`` and leaves the first removed index in ``cut_index``,
+    so that caches keyed by absolute index (:class:`SeriesSmoother`) can drop what it touched.
     """
 
     def __init__(self, width: int, capacity: int) -> None:
@@ -151,6 +191,17 @@ class TimeSeries:
         self._g = np.empty(2 * self.capacity, dtype=np.int64)
         self._s = 0
         self._e = 0
+        self._abs0 = 0          # absolute index of storage row 0
+        self.cuts = 0
+        self.cut_index = 0
+
+    @property
+    def first_index(self) -> int:
+        return self._abs0 + self._s
+
+    @property
+    def end_index(self) -> int:
+        return self._abs0 + self._e
 
     def __len__(self) -> int:
         return self._e - self._s
@@ -182,6 +233,8 @@ class TimeSeries:
                 if generation != self._g[self._e - 1]:
                     cut = self._s + int(np.searchsorted(self.times, t, side="left"))
                     self._e = cut
+                    self.cuts += 1
+                    self.cut_index = self._abs0 + cut
                 elif t == last:
                     return "duplicate"
                 else:
@@ -191,6 +244,7 @@ class TimeSeries:
             self._t[:keep] = self._t[self._e - keep:self._e]
             self._v[:keep] = self._v[self._e - keep:self._e]
             self._g[:keep] = self._g[self._e - keep:self._e]
+            self._abs0 += self._e - keep
             self._s, self._e = 0, keep
         self._t[self._e] = t
         self._v[self._e] = v
@@ -203,6 +257,157 @@ class TimeSeries:
     def bracket(self, t: float) -> int:
         """Index i (into ``times``) of the first sample later than t (0..n)."""
         return int(np.searchsorted(self.times, t, side="right"))
+
+
+class SeriesSmoother:
+    """Smoothed rows of a :class:`TimeSeries` (:mod:`dmtrack.geometry.smoothing`), per block of
+    ``block`` rows (absolute indices b·block … (b+1)·block − 1).
+
+    A block's choice is scored over the block and half a block on each side (2·block rows: the
+    choices of neighbouring blocks overlap, and a few noisy residuals do not decide one; this
+    halved the homography error of the 32-row blocks scored alone on the bench suite). A block is
+    *final* once ``max_halfwidth`` newer samples exist after those rows: its window choice and
+    values are computed once (every candidate scored) and cached; they change again only if a clock
+    step removes samples (``TimeSeries.cuts``). The rows after the last final block — the *tail*,
+    at most 1.5·block + max_halfwidth newest samples — are smoothed with what has arrived
+    (one-sided windows at the newest sample: no latency is added) and recomputed once per new
+    sample when queried. The tail takes, per component, the window chosen for the last final
+    block or the raw samples, whichever its newest ``block`` samples score better: a change of
+    regime moves the newest samples towards less smoothing at once, towards more only when a block
+    completes. This keeps the live cost to one small fit per new sample (≈ 0.3-0.7 ms); before any
+    block is final all candidates are scored on the tail.
+
+    kind ``'attitude'``: columns q (0:4), ω (4:7), P (7:11) of TelemetryStore.attitude → q̂ (4,);
+    ``'quaternion'``: q (0:4) without rates (the gimbal's) → q̂ (4,); ``'vector'``: every column.
+    Windows never span a generation change nor two samples more than ``max_gap`` apart (those are
+    not interpolated across either).
+    """
+
+    def __init__(self, series: TimeSeries, kind: str, max_gap: float, block: int, max_halfwidth: int) -> None:
+        from dmtrack.geometry.smoothing import candidates
+
+        if kind not in ("attitude", "quaternion", "vector"):
+            raise ValueError(f"SeriesSmoother kind: {kind!r} is not one of attitude, quaternion, vector")
+        self.series = series
+        self.kind = kind
+        self.max_gap = float(max_gap)
+        self.block = int(block)
+        self.cands = candidates(max_halfwidth)
+        self.M = max(m for _, m in self.cands)
+        self.ext = self.block // 2             # scored rows beyond each side of a block
+        self._final: dict[int, tuple] = {}   # block -> (values (block, d), choice (d,) indices into cands)
+        self._tail: tuple | None = None      # (end_index, choice (d,), first abs row computed, values (n, d))
+        self._cuts = series.cuts
+        self.blocks_computed = 0             # final blocks (every candidate) and tails computed, for tests
+        self.tails_computed = 0
+
+    def _last_final_block(self) -> int:
+        """b of the newest final block ((b+1)·block + ext + M ≤ end_index); −1 when none."""
+        return (self.series.end_index - self.M - self.ext) // self.block - 1
+
+    def row(self, i: int) -> np.ndarray:
+        """Smoothed value of ``series`` row i (index into ``series.times``)."""
+        s = self.series
+        if s.cuts != self._cuts:
+            self._check_cuts()
+        a = s.first_index + int(i)
+        b = a // self.block
+        end = s.end_index
+        if (b + 1) * self.block + self.ext + self.M <= end:     # a final block
+            hit = self._final.get(b)
+            return (hit if hit is not None else self._final_block(b))[0][a - b * self.block]
+        if self._tail is None or self._tail[0] != end:
+            self._tail = (end, *self._compute_tail())
+        if a < self._tail[2]:
+            self._extend_tail()
+        return self._tail[3][a - self._tail[2]]
+
+    def final_time(self) -> float | None:
+        """Newest sample time whose smoothed value is final (None when none is yet)."""
+        s = self.series
+        last = (self._last_final_block() + 1) * self.block - 1   # last row of the last final block
+        return float(s.times[last - s.first_index]) if last >= s.first_index else None
+
+    def _check_cuts(self) -> None:
+        s = self.series
+        if s.cuts == self._cuts:
+            return
+        if s.cuts == self._cuts + 1:   # samples from cut_index on were removed: drop what they were part of
+            for k in [k for k in self._final if (k + 1) * self.block + self.ext + self.M > s.cut_index]:
+                del self._final[k]
+        else:
+            self._final.clear()
+        self._tail = None
+        self._cuts = s.cuts
+
+    def _final_block(self, b: int) -> tuple:
+        hit = self._final.get(b)
+        if hit is None:
+            B, x = self.block, self.ext
+            vals, ch = self._compute(b * B - x, (b + 1) * B + x, self.cands, None)
+            hit = self._final[b] = (vals[x:x + B], ch)
+            self.blocks_computed += 1
+            s = self.series
+            if len(self._final) > s.capacity // self.block + 8:   # evict blocks the ring has dropped
+                for k in [k for k in self._final if (k + 1) * self.block <= s.first_index]:
+                    del self._final[k]
+        return hit
+
+    def _compute_tail(self) -> tuple:
+        """(choice (d,), first abs row computed, values) of the tail: the choice is scored on its newest
+        ``block`` rows (where live queries fall), which are computed; older tail rows only on demand
+        (:meth:`_extend_tail`, the same choice: an answer never depends on what was asked before)."""
+        bf = self._last_final_block()
+        r0 = max((bf + 1) * self.block, self.series.end_index - self.block, self.series.first_index)
+        cands, allowed = self.cands, None
+        prev = self._final.get(bf) if bf >= 0 else None
+        if prev is None and bf >= 0 and bf * self.block >= self.series.first_index:
+            prev = self._final_block(bf)
+        if prev is not None:   # RAW or the last final block's window, per component
+            ch = prev[1]
+            cands = sorted({self.cands[0]} | {self.cands[c] for c in ch}, key=self.cands.index)
+            allowed = np.array([[k == self.cands[0] or k == self.cands[c] for c in ch] for k in cands])
+        vals, ch = self._compute(r0, self.series.end_index, cands, allowed)
+        self.tails_computed += 1
+        return ch, r0, vals
+
+    def _extend_tail(self) -> None:
+        """Compute the tail's older rows (from the last final block on) with the tail's choice."""
+        end, ch, lo, vals = self._tail
+        r0 = max((self._last_final_block() + 1) * self.block, self.series.first_index)
+        cands = sorted({self.cands[c] for c in ch}, key=self.cands.index)
+        allowed = np.array([[k == self.cands[c] for c in ch] for k in cands])
+        older, _ = self._compute(r0, lo, cands, allowed)
+        self._tail = (end, ch, r0, np.concatenate([older, vals]))
+
+    def _compute(self, a0: int, a1: int, cands, allowed) -> tuple:
+        """(values (a1 − a0, d) NaN for rows the ring has dropped, choice (d,) into ``cands``) of
+        absolute rows a0 … a1 − 1, scored together."""
+        from dmtrack.geometry.smoothing import smooth_attitude_rows, smooth_vector_rows
+
+        s = self.series
+        M = max(1, max(m for _, m in cands))                          # RAW alone: m = 0
+        first, end = s.first_index, s.end_index
+        r0, r1 = max(a0, first), min(a1, end)                       # the rows (absolute)
+        lo, hi = max(a0 - M, first), min(a1 + M, end)               # with their windows' context
+        t = s.times[lo - first:hi - first]
+        g = s.generations[lo - first:hi - first]
+        v = s.values[lo - first:hi - first]
+        brk = (np.diff(t) > self.max_gap) | (np.diff(g) != 0)
+        segment = np.concatenate([[0], np.cumsum(brk)])             # (n,) window boundaries
+        rows = np.arange(r0 - lo, r1 - lo)
+        if self.kind == "attitude":
+            est, ch = smooth_attitude_rows(t, segment, v[:, 0:4], v[:, 7:11], rows, cands, allowed)
+        elif self.kind == "quaternion":
+            P = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (len(t), 4))   # no rates: P constant
+            est, ch = smooth_attitude_rows(t, segment, v[:, 0:4], P, rows, cands, allowed)
+        else:
+            est, ch = smooth_vector_rows(t, segment, v, rows, cands, allowed)
+        out = np.full((a1 - a0, est.shape[1]), np.nan)
+        out[r0 - a0:r1 - a0] = est
+        if cands is not self.cands:   # choice as indices into self.cands
+            ch = np.array([self.cands.index(cands[c]) for c in ch])
+        return out, ch
 
 
 @dataclass(frozen=True)
@@ -254,7 +459,7 @@ class TelemetryStore:
         self.gimbal_clock = (
             self.clock if (c.gimbal == c.autopilot or c.gimbal_clock == "autopilot") else AutopilotClock(c.time, name=f"gimbal {c.gimbal[0]}/{c.gimbal[1]}")
         )
-        self.attitude = TimeSeries(4, c.capacity)      # q (w, x, y, z) body → NED
+        self.attitude = TimeSeries(11, c.capacity)     # q (w, x, y, z) body → NED, ω (rad/s body, NaN: none), P integrated gyro
         self.local = TimeSeries(3, c.capacity)         # x, y, z NED m
         self.global_ = TimeSeries(4, c.capacity)       # north, east, down (m, around the first fix), relative_alt m
         self.gimbal = TimeSeries(5, c.capacity)        # q (w, x, y, z), flags
@@ -269,9 +474,22 @@ class TelemetryStore:
         self._pending: list = []
         self._other_sources: set = set()
         self._lock = threading.RLock()  # handle() may run in a link thread while frames query
-        self._gimbal_earth: dict = {}   # sample time -> earth-frame q of a vehicle-frame gimbal sample (memo)
+        self._gimbal_earth: dict = {}   # sample time -> (earth-frame q of a vehicle-frame gimbal sample, stamp) (memo)
         self._segments: dict = {}       # id(series) -> position segment (bumped at a jump)
         self._unknown_logged: set = set()
+        # smoothed rows of the interpolated series (None: the raw samples)
+        self._att_smoother = (
+            SeriesSmoother(self.attitude, "attitude", c.stale_after_s, c.smooth_block, c.smooth_max_halfwidth)
+            if c.smooth_attitude else None
+        )
+        self._smoothers = {
+            id(s): SeriesSmoother(s, "vector", c.position_max_gap_s, c.smooth_block, c.smooth_max_halfwidth)
+            for s in (self.local, self.global_)
+        } if c.smooth_position else {}
+        self._gimbal_smoother = (
+            SeriesSmoother(self.gimbal, "quaternion", c.gimbal_max_gap_s, c.smooth_block, c.smooth_max_halfwidth)
+            if c.smooth_gimbal else None
+        )
 
     # -- logging helpers ----------------------------------------------------------------------------
     def _drop(self, reason: str, text: str, *args) -> None:
@@ -379,9 +597,37 @@ class TelemetryStore:
                     )
         return gen + seg * self._SEGMENT
 
+    def _attitude_row(self, t: float, values, gen: int) -> np.ndarray:
+        """(11,) q, ω and P for a new attitude sample: P = P_prev ⊗ Δq (smoothing.gyro_increment, with the
+        sample before that when it is of the same segment) after a sample of the same generation at
+        most stale_after_s earlier (else the identity: a new segment). Rates are NaN when absent or
+        when smooth_rates is off (P then stays constant)."""
+        row = np.empty(11)
+        row[0:7] = values
+        if not self.config.smooth_rates:
+            row[4:7] = np.nan
+        row[7:11] = (1.0, 0.0, 0.0, 0.0)
+        s = self.attitude
+        if len(s):
+            prev = s.values[-1]
+            dt = t - float(s.times[-1])
+            if s.generations[-1] == gen and 0 < dt <= self.config.stale_after_s:
+                from dmtrack.geometry.smoothing import gyro_increment
+
+                w_before, dt_before = None, 0.0
+                if len(s) >= 2 and s.generations[-2] == gen:
+                    dt_before = float(s.times[-1] - s.times[-2])
+                    if dt_before <= self.config.stale_after_s:
+                        w_before = s.values[-2, 4:7]
+                p = quat4_multiply(prev[7:11], gyro_increment(prev[4:7], row[4:7], dt, w_before, dt_before))
+                row[7:11] = np.asarray(p) / math.sqrt(sum(x * x for x in p))
+        return row
+
     def _append(self, series: TimeSeries, t: float, values, gen: int, what: str, boot_ms) -> bool:
         if series is self.local or series is self.global_:
             gen = self._position_generation(series, t, values, gen, what)
+        elif series is self.attitude:
+            values = self._attitude_row(t, values, gen)
         status = series.append(t, values, gen)
         if status == "ok":
             return True
@@ -408,7 +654,8 @@ class TelemetryStore:
             self._drop("nan", "ATTITUDE roll/pitch/yaw = %r/%r/%r is not finite", msg.roll, msg.pitch, msg.yaw)
             return False
         q = euler_to_quat(msg.roll, msg.pitch, msg.yaw)
-        ok = self._place(self.attitude, self.clock, msg.time_boot_ms, recv_unix, q, "ATTITUDE", "attitude")
+        vals = np.concatenate([q, _rates(msg)])
+        ok = self._place(self.attitude, self.clock, msg.time_boot_ms, recv_unix, vals, "ATTITUDE", "attitude")
         if ok:
             self._last_att_recv = recv_unix
         return ok
@@ -422,8 +669,8 @@ class TelemetryStore:
         if abs(n - 1.0) > 0.1:
             self._drop("bad_quaternion", "ATTITUDE_QUATERNION q = %r has norm %.3f (expected 1)", q, n)
             return False
-        q = np.asarray(q) / n
-        ok = self._place(self.attitude, self.clock, msg.time_boot_ms, recv_unix, q, "ATTITUDE_QUATERNION", "attitude")
+        vals = np.concatenate([np.asarray(q) / n, _rates(msg)])
+        ok = self._place(self.attitude, self.clock, msg.time_boot_ms, recv_unix, vals, "ATTITUDE_QUATERNION", "attitude")
         if ok:
             self._last_att_recv = recv_unix
         return ok
@@ -495,14 +742,17 @@ class TelemetryStore:
     }   # GIMBAL_DEVICE_ATTITUDE_STATUS only from config.gimbal (which may equal config.autopilot)
 
     # -- direct feeding (ULog, tests, other sources): times already in UNIX seconds -----------------
-    def add_attitude(self, unix_time: float, q, generation: int = 0) -> bool:
-        """Attitude sample (w, x, y, z) at a UNIX time (bypasses the MAVLink clock)."""
+    def add_attitude(self, unix_time: float, q, generation: int = 0, rates=None) -> bool:
+        """Attitude sample (w, x, y, z) at a UNIX time (bypasses the MAVLink clock); rates: optional
+        body rates (rad/s, roll/pitch/yaw axes) for the rate-aided smoothing."""
         q = np.asarray(q, dtype=np.float64)
+        w = np.full(3, np.nan) if rates is None else np.asarray(rates, dtype=np.float64).reshape(3)
         with self._lock:
             if not np.all(np.isfinite(q)) or not np.isfinite(unix_time) or np.linalg.norm(q) < 0.5:
                 self._drop("nan", "attitude q = %r at t = %r is not a finite unit quaternion", q, unix_time)
                 return False
-            ok = self._append(self.attitude, float(unix_time), q / np.linalg.norm(q), generation, "attitude", -1)
+            vals = np.concatenate([q / np.linalg.norm(q), np.where(np.isfinite(w), w, np.nan)])
+            ok = self._append(self.attitude, float(unix_time), vals, generation, "attitude", -1)
             if ok:
                 self._last_att_recv = float(unix_time)
             return ok
@@ -544,40 +794,51 @@ class TelemetryStore:
         if i == 0:
             return None, "before_data", f"t = {t:.3f}, first attitude at {times[0]:.3f}"
         gens = s.generations
-        q = s.values
+        sm = self._att_smoother
+        q = s.values[:, 0:4] if sm is None else None
+
+        def row(j: int):   # the (smoothed) attitude sample j
+            return q[j].copy() if sm is None else sm.row(j).copy()
+
         if i == n:
             dt = t - times[-1]
             if dt > self.config.max_extrapolate_s:
                 return None, "stale", f"t = {t:.3f} is {dt:.3f} s after the newest attitude ({times[-1]:.3f})"
             if dt == 0 or n < 2 or gens[-2] != gens[-1] or times[-1] - times[-2] > self.config.stale_after_s:
-                return q[-1].copy(), "ok", "held"
-            return slerp4(q[-2], q[-1], (t - times[-2]) / (times[-1] - times[-2])), "ok", "extrapolated"
+                return row(n - 1), "ok", "held"
+            return slerp4(row(n - 2), row(n - 1), (t - times[-2]) / (times[-1] - times[-2])), "ok", "extrapolated"
         t0, t1 = times[i - 1], times[i]
         if gens[i - 1] != gens[i]:
             return None, "clock_jump", f"t = {t:.3f} lies between {t0:.3f} and {t1:.3f} across a reboot/clock step"
         if t1 - t0 > self.config.stale_after_s:
             return None, "gap", f"t = {t:.3f}: attitude samples {t0:.3f} and {t1:.3f} are {t1 - t0:.3f} s apart"
         if t == t0:
-            return q[i - 1].copy(), "ok", ""
-        return slerp4(q[i - 1], q[i], (t - t0) / (t1 - t0)), "ok", ""
+            return row(i - 1), "ok", ""
+        return slerp4(row(i - 1), row(i), (t - t0) / (t1 - t0)), "ok", ""
 
     def _interp_series(self, s: TimeSeries, t: float, max_gap: float, hold: float):
-        """Linear interpolation of a series at t (within max_gap), or the newest/oldest row within hold."""
+        """Linear interpolation of a series' (smoothed) rows at t (within max_gap), or the newest/oldest
+        row within hold."""
         n = len(s)
         if n == 0:
             return None
         times = s.times
         i = s.bracket(t)
-        v = s.values
+        sm = self._smoothers.get(id(s))
+        v = s.values if sm is None else None
+
+        def row(j: int):
+            return v[j].copy() if sm is None else sm.row(j).copy()
+
         if i == 0:
-            return v[0].copy() if times[0] - t <= hold else None
+            return row(0) if times[0] - t <= hold else None
         if i == n:
-            return v[-1].copy() if t - times[-1] <= hold else None
+            return row(n - 1) if t - times[-1] <= hold else None
         t0, t1 = times[i - 1], times[i]
         if t1 - t0 > max_gap or s.generations[i - 1] != s.generations[i]:
             return None
         a = (t - t0) / (t1 - t0)
-        return (1.0 - a) * v[i - 1] + a * v[i]
+        return (1.0 - a) * row(i - 1) + a * row(i)
 
     def _gimbal_at(self, t: float, q_vehicle) -> GimbalAttitude | None:
         """Gimbal attitude at t as an earth-frame GimbalAttitude (flags 64), or None.
@@ -602,25 +863,39 @@ class TelemetryStore:
         if idx is None:
             return None
         earth = []
-        last_att = self.attitude.last_time()
+        gsm = self._gimbal_smoother
+        # a memo entry holds until more samples arrive (stamp), or for good once final (stamp None)
+        stamp = (self.attitude.end_index, self.attitude.cuts, s.end_index, s.cuts)
         for j in idx:
-            qg = vals[j, :4]
             if _gimbal_frame_flags(int(vals[j, 4])) == 32:
                 tj = float(times[j])
                 cached = self._gimbal_earth.get(tj)
-                if cached is not None:
-                    earth.append(cached)
+                if cached is not None and (cached[1] is None or cached[1] == stamp):
+                    earth.append(cached[0])
                     continue
+                qg = vals[j, :4] if gsm is None else gsm.row(j)
                 qv = self._interp_attitude(tj)[0]
                 if qv is None:
                     qv = q_vehicle
                 w, x, y, z = (float(a) for a in qv)
                 half = 0.5 * math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
                 qg = quat4_multiply((math.cos(half), 0.0, 0.0, math.sin(half)), qg)
-                if last_att is not None and tj <= last_att:   # final: the vehicle yaw at tj is interpolated
-                    if len(self._gimbal_earth) >= 16:
-                        self._gimbal_earth.pop(next(iter(self._gimbal_earth)))
-                    self._gimbal_earth[tj] = qg
+                # memoised once final: the vehicle yaw at tj interpolated between final samples and,
+                # when smoothed, the gimbal sample itself final
+                if self._att_smoother is None:
+                    last_att = self.attitude.last_time()
+                    final = last_att is not None and tj <= last_att
+                else:
+                    last_att = self._att_smoother.final_time()
+                    final = last_att is not None and tj < last_att
+                if final and gsm is not None:
+                    last_g = gsm.final_time()
+                    final = last_g is not None and tj <= last_g
+                if len(self._gimbal_earth) >= 16 and tj not in self._gimbal_earth:
+                    self._gimbal_earth.pop(next(iter(self._gimbal_earth)))
+                self._gimbal_earth[tj] = (qg, None if final else stamp)
+            else:
+                qg = vals[j, :4] if gsm is None else gsm.row(j)
             earth.append(qg)
         if len(earth) == 1:
             qe = earth[0]
@@ -694,6 +969,12 @@ class TelemetryStore:
             "reboots": self.clock.reboots,
             "time_range": self.time_range(),
         }
+
+
+def _rates(msg) -> np.ndarray:
+    """(3,) body rates (rad/s) of an ATTITUDE / ATTITUDE_QUATERNION message; NaN where not finite."""
+    w = np.array([getattr(msg, k, np.nan) for k in ("rollspeed", "pitchspeed", "yawspeed")], dtype=np.float64)
+    return np.where(np.isfinite(w), w, np.nan)
 
 
 def _gimbal_frame_flags(flags: int) -> int:

@@ -43,7 +43,13 @@ def test_real_tlog_into_store(shared_data, sitl_store):
 
 
 def test_real_tlog_query_matches_messages(shared_data, sitl_store):
-    store = sitl_store
+    from pathlib import Path
+
+    from mav.telemetry import TelemetryConfig
+
+    # without smoothing the store answers a sample's exact time with that sample
+    raw = TelemetryConfig(smooth_attitude=False, smooth_position=False, smooth_gimbal=False)
+    store = load_tlog_store(Path(shared_data) / "tlogs" / "quadplane_sitl.tlog", raw)
     # find an ATTITUDE sample and compare the store's pose at its exact time
     link = MavLink(str(shared_data / "tlogs" / "quadplane_sitl.tlog"))
     msgs = []
@@ -70,6 +76,19 @@ def test_real_tlog_query_matches_messages(shared_data, sitl_store):
     assert t[i + 1] - t[i] > 2.0
     assert store.pose_at(0.5 * (t[i] + t[i + 1])) is None and store.last_reason == "gap"
     assert store.pose_at(t[-1] + 1.0) is None and store.last_reason == "stale"
+    # smoothed (the default): this log's EKF attitude at 4 Hz is nearly noise-free, so the samples
+    # stay put — within 0.2° everywhere, even in its 150°/s manoeuvres — and the gaps stay gaps
+    smooth = sitl_store
+    worst = 0.0
+    for k in range(0, len(t), 3):
+        a, b = store.pose_at(t[k]), smooth.pose_at(t[k])
+        assert (a is None) == (b is None)
+        if a is None:   # a sample just before a gap or clock jump
+            continue
+        c = (np.trace(a.R_ned_body.T @ b.R_ned_body) - 1) / 2
+        worst = max(worst, math.degrees(math.acos(min(1.0, c))))
+    assert worst < 0.2
+    assert smooth.pose_at(0.5 * (t[i] + t[i + 1])) is None and smooth.last_reason == "gap"
 
 
 def _packets(n=200, t0=1.7e9):

@@ -280,3 +280,192 @@ def test_newest_complete_time_is_the_oldest_series_end():
     assert store.newest_complete_time() == pytest.approx(100.05)
     # poses up to it are interpolated, past it the position is held
     assert store.pose_at(100.05).position_ned[0] == pytest.approx(1.0)
+
+
+# -- smoothing (TelemetryConfig.smooth_*; dmtrack.geometry.smoothing) ----------------------------------
+
+RAW = TelemetryConfig(smooth_attitude=False, smooth_position=False, smooth_gimbal=False)
+
+
+def _vibrating_attitude(t):
+    """Truth: 20°/s yaw turn, 0.35° roll/pitch vibration at 9 and 12 Hz; body rates on a fine grid."""
+    vib = math.radians(0.35)
+
+    def q_at(tt):
+        return euler_to_quat(vib * np.sin(2 * math.pi * 12 * tt), 0.05 + vib * np.sin(2 * math.pi * 9 * tt + 1),
+                             math.radians(20) * tt)
+
+    tf = np.linspace(t[0] - 0.01, t[-1] + 0.01, 40 * len(t))
+    qf = q_at(tf)
+    from dmtrack.geometry.rotations import quat_conj, quat_log, quat_multiply
+
+    wf = quat_log(quat_multiply(quat_conj(qf[:-1]), qf[1:])) / np.diff(tf)[:, None]
+    w = np.stack([np.interp(t, tf[:-1] + 0.5 * np.diff(tf), wf[:, i]) for i in range(3)], axis=1)
+    return q_at, w
+
+
+def _feed_noisy(store, n=600, rate=100, seed=0, angle_noise=0.05, with_rates=True):
+    rng = np.random.default_rng(seed)
+    b = 10_000 + np.round(np.arange(n) * 1000 / rate).astype(int)
+    t_boot = b * 1e-3
+    q_at, w = _vibrating_attitude(t_boot)
+    r, p, y = (np.asarray(a) for a in matrix_to_euler(quat_to_matrix(q_at(t_boot))))
+    s = math.radians(angle_noise)
+    r, p, y = r + rng.normal(0, s, n), p + rng.normal(0, s, n), y + rng.normal(0, 2 * s, n)
+    w = w + rng.normal(0, math.radians(0.3), w.shape)
+    for k in range(n):
+        recv = t_boot[k] + OFFSET + 0.01
+        if k % rate == 0:
+            store.handle(ap(systime(int(b[k])), recv))
+        rates = w[k] if with_rates else (0.0, 0.0, 0.0)
+        store.handle(ap(mavlink.MAVLink_attitude_message(int(b[k]), r[k], p[k], wrap_angle(y[k]), *map(float, rates)), recv))
+    return q_at, t_boot
+
+
+def _err_deg(store, q_at, times_boot):
+    out = []
+    for tb in times_boot:
+        pose = store.pose_at(tb + OFFSET)
+        R_true = quat_to_matrix(q_at(tb))
+        c = (np.trace(R_true.T @ pose.R_ned_body) - 1) / 2
+        out.append(math.degrees(math.acos(min(1.0, c))))
+    return np.sqrt(np.mean(np.square(out)))
+
+
+def test_smoothing_removes_attitude_noise_through_mavlink():
+    raw, smooth = TelemetryStore(RAW), TelemetryStore()
+    q_at, tb = _feed_noisy(raw)
+    _feed_noisy(smooth)
+    frames = np.arange(tb[0] + 0.5, tb[-1] - 0.5, 1 / 30.0) + 0.0037   # between samples
+    e_raw, e_smooth = _err_deg(raw, q_at, frames), _err_deg(smooth, q_at, frames)
+    # raw ≈ 0.05°·√6 at the samples, less between them (slerp averages two)
+    assert 0.06 < e_raw < 0.13
+    assert e_smooth < 0.4 * e_raw                     # measured 0.031° against 0.105°
+    # zero rates in the messages (an autopilot that does not fill them): the angles alone are
+    # smoothed — the yaw noise goes, the vibration stays (measured 0.060°)
+    zero = TelemetryStore()
+    _feed_noisy(zero, with_rates=False)
+    assert 1.5 * e_smooth < _err_deg(zero, q_at, frames) < 0.8 * e_raw
+
+
+def test_noise_free_attitude_and_position_are_answered_as_sampled():
+    raw, smooth = TelemetryStore(RAW), TelemetryStore()
+    for s in (raw, smooth):
+        feed_flight(s, seconds=4.0)
+    for t in np.linspace(10.5, 13.5, 37) + OFFSET:
+        a, b = raw.pose_at(t), smooth.pose_at(t)
+        assert np.allclose(a.R_ned_body, b.R_ned_body, atol=1e-12) and np.allclose(a.position_ned, b.position_ned, atol=1e-9)
+
+
+def test_newest_samples_are_smoothed_one_sided_and_settle():
+    store = TelemetryStore()
+    q_at, tb = _feed_noisy(store, n=300)
+    sm = store._att_smoother
+    newest = tb[-1] + OFFSET
+    # the newest sample has a (one-sided) smoothed answer at once: nothing waits for later samples
+    first = store.pose_at(newest)
+    assert first is not None and store.last_reason == "ok" and np.all(np.isfinite(first.R_ned_body))
+    final_before = sm.final_time()
+    assert final_before is not None and final_before < newest
+    # more samples: the answer moves (by a fraction of the noise) and becomes final
+    store2 = TelemetryStore()
+    _feed_noisy(store2, n=420)
+    later = store2.pose_at(newest)
+    moved = math.degrees(math.acos(min(1.0, (np.trace(first.R_ned_body.T @ later.R_ned_body) - 1) / 2)))
+    assert 0.0 < moved < 0.1
+    assert store2._att_smoother.final_time() > newest
+
+
+def test_repeated_queries_reuse_cached_blocks():
+    store = TelemetryStore()
+    _, tb = _feed_noisy(store, n=400)
+    times = np.arange(tb[0], tb[-1], 1 / 30.0) + OFFSET
+    for t in times:
+        store.pose_at(t)
+    sm = store._att_smoother
+    counts = (sm.blocks_computed, sm.tails_computed)
+    assert counts[0] > 0 and counts[1] >= 1
+    for t in times[::-1]:
+        store.pose_at(t)
+    assert (sm.blocks_computed, sm.tails_computed) == counts
+
+
+def test_clock_step_drops_the_smoothed_values_it_touched():
+    # generation 0 up to 104 s; then generation 1 restarts at 103 s (the time base stepped back):
+    # the samples from 103 s on are removed, and answers equal a store fed only what remains
+    rng = np.random.default_rng(1)
+    t0 = 100.0 + 0.01 * np.arange(400)
+    t1 = 103.0 + 0.01 * np.arange(300)
+    q0 = euler_to_quat(rng.normal(0, 1e-3, 400), 0.0, 0.3 * t0)
+    q1 = euler_to_quat(rng.normal(0, 1e-3, 300), 0.0, -0.2 * t1)
+    a, b = TelemetryStore(), TelemetryStore()
+    for t, q in zip(t0, q0):
+        a.add_attitude(t, q, generation=0)
+    for t in np.linspace(100.0, 103.99, 50):
+        a.pose_at(t)                      # caches blocks that the step then invalidates
+    for t, q in zip(t1, q1):
+        a.add_attitude(t, q, generation=1)
+    keep = t0 < 103.0
+    for t, q in zip(t0[keep], q0[keep]):
+        b.add_attitude(t, q, generation=0)
+    for t, q in zip(t1, q1):
+        b.add_attitude(t, q, generation=1)
+    assert a.attitude.cuts == 1 and len(a.attitude) == len(b.attitude)
+    for t in np.linspace(100.0, 105.99, 61):
+        pa, pb = a.pose_at(t), b.pose_at(t)
+        assert (pa is None) == (pb is None)
+        if pa is not None:
+            assert np.allclose(pa.R_ned_body, pb.R_ned_body, atol=1e-12)
+
+
+def test_ring_buffer_wrap_keeps_absolute_indices():
+    small, big = TelemetryStore(TelemetryConfig(capacity=256)), TelemetryStore()
+    for s in (small, big):
+        _feed_noisy(s, n=1000, seed=3)
+    assert len(small.attitude) == 256 and small.attitude.end_index - small.attitude.first_index == 256
+    t = small.attitude.times
+    # rows with their whole window and scoring context still in the small ring answer alike
+    for tq in np.linspace(t[150], t[-1], 40):
+        assert np.allclose(small.pose_at(tq).R_ned_body, big.pose_at(tq).R_ned_body, atol=1e-12)
+
+
+def test_gimbal_attitude_noise_is_smoothed():
+    rng = np.random.default_rng(2)
+    gimbal = Sender(1, 154)
+    stores = TelemetryStore(TelemetryConfig(gimbal_clock="autopilot")), TelemetryStore(TelemetryConfig(gimbal_clock="autopilot", smooth_gimbal=False))
+    truth = lambda k: euler_to_quat(0.0, -1.0, 0.2 + 0.004 * k)   # noqa: E731  a slow pan
+    noisy = [euler_to_quat(*(np.array([0.0, -1.0, 0.2 + 0.004 * k]) + rng.normal(0, math.radians(0.05), 3))) for k in range(300)]
+    for store in stores:
+        for k in range(300):
+            b = 10_000 + 20 * k
+            recv = b * 1e-3 + OFFSET
+            if k % 50 == 0:
+                store.handle(ap(systime(b), recv))
+            store.handle(ap(att(b), recv))
+            store.handle(gimbal(mavlink.MAVLink_gimbal_device_attitude_status_message(0, 0, b, 64, list(noisy[k]), 0, 0, 0, 0), recv))
+    errs = []
+    for store in stores:
+        e = []
+        for k in range(40, 260):
+            g = store.pose_at((10_000 + 20 * k + 7) * 1e-3 + OFFSET).gimbal
+            R = quat_to_matrix(np.asarray(g.q)).T @ quat_to_matrix((truth(k) + truth(k + 1)) / 2)
+            e.append(math.degrees(math.acos(min(1.0, (np.trace(R) - 1) / 2))))
+        errs.append(np.sqrt(np.mean(np.square(e))))
+    assert errs[0] < 0.6 * errs[1]
+
+
+def test_smoothing_settings_are_validated_and_read_from_yaml():
+    from dmtrack.config import ConfigError
+    from mav.telemetry import telemetry_config_from_dict
+
+    with pytest.raises(ValueError, match="smooth_block"):
+        TelemetryConfig(smooth_block=2)
+    with pytest.raises(ValueError, match="smooth_max_halfwidth"):
+        TelemetryConfig(smooth_max_halfwidth=0)
+    with pytest.raises(ValueError, match="smooth_rates"):
+        TelemetryConfig(smooth_rates=1)
+    c = telemetry_config_from_dict({"smooth_attitude": False, "smooth_block": 16})
+    assert c.smooth_attitude is False and c.smooth_block == 16 and c.smooth_position is True
+    assert TelemetryStore(c)._att_smoother is None
+    with pytest.raises(ConfigError, match=r"telemetry\.smooth_gimbal: expected bool"):
+        telemetry_config_from_dict({"smooth_gimbal": "yes"})
