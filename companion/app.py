@@ -249,13 +249,17 @@ class Companion:
         # Early estimates from a few pairs can look observable on a nearly still camera (a flat cost
         # with a spurious minimum, seen on the hover demo at 17-20 pairs): adopt from 60 pairs on,
         # and change the adopted value only by more than its standard error (no log spam).
-        if est.n < _LATENCY_MIN_PAIRS or not est.observable or est.value_s is None:
+        # A provisional value (only its standard error too large) beats the 0 s default too; it is
+        # used, logged as such, and replaced as soon as the estimate is observable.
+        value = est.provisional_s
+        if est.n < _LATENCY_MIN_PAIRS or value is None:
             return
-        if abs(est.value_s - self.latency) < max(1e-3, est.stderr_s) and self._latency_adopted:
+        if abs(value - self.latency) < max(1e-3, est.stderr_s) and self._latency_adopted:
             return
         self._latency_adopted = True
-        log.info("frame %d: capture latency %.1f ms (%s)", frame_index, 1000 * est.value_s, est.describe())
-        self.latency = float(est.value_s)
+        log.info("frame %d: capture latency %.1f ms (%s%s)", frame_index, 1000 * value,
+                 "" if est.observable else "provisional, ", est.describe())
+        self.latency = float(value)
         for source in (self.cmc, getattr(self.cmc, "telemetry", None)):
             if source is not None and hasattr(source, "latency_s"):
                 source.latency_s = self.latency

@@ -116,6 +116,10 @@ def resolve_latency(latency, camera, provider, **estimate_kw) -> LatencyChoice:
     e, kind, seconds, n = estimate_latency(provider, camera, **estimate_kw)
     if e.observable:
         return LatencyChoice(float(e.value_s), f"estimated ({kind})", e, seconds, n)
+    if e.provisional_s is not None and camera.latency_s is None:
+        log.warning("capture latency: low-confidence estimate %.1f ms ± %.1f ms from the %s used (%s)",
+                    1000 * e.provisional_s, 1000 * e.stderr_s, kind, e.reason)
+        return LatencyChoice(float(e.provisional_s), f"provisional ({kind}, ± {1000 * e.stderr_s:.0f} ms)", e, seconds, n)
     if camera.latency_s is not None:
         log.warning("capture latency: the estimate is unobservable (%s); using camera.yaml latency_s = %.3f s",
                     e.reason, camera.latency_s)

@@ -45,7 +45,8 @@ def test_latency_on_the_hover_demo_is_right_or_withheld(tmp_path):
     summary = run(rec, tmp_path)
     est = summary["latency_estimate"]
     if est["observable"]:
-        assert summary["capture_latency_s"] == pytest.approx(truth, abs=0.005)
         assert est["stderr_s"] <= 0.004
+    if summary["capture_latency_s"] != 0.0:        # adopted (observable or provisional): the truth
+        assert summary["capture_latency_s"] == pytest.approx(truth, abs=0.005)
     else:
-        assert summary["capture_latency_s"] == 0.0  # nothing adopted: stays at the (logged) default
+        assert est["provisional_s"] is None         # nothing adopted: stays at the (logged) default

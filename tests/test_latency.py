@@ -160,3 +160,28 @@ def test_smoothing_removes_a_sample_interval_ripple_and_keeps_the_minimum():
     assert abs(smooth - 0.061) < 0.0005 < abs(raw - 0.061)
     v, a, cmin, interior = _parabola_min(d, 4000.0 * (d - 0.0333) ** 2 + 1.0, 0.006)
     assert abs(v - 0.0333) < 1e-9 and abs(a - 4000.0) < 1e-6 and abs(cmin - 1.0) < 1e-9 and interior
+
+
+@pytest.mark.parametrize("spread_s, provisional", [(0.060, True), (0.150, False)])
+def test_a_noisy_but_single_minimum_is_provisional_not_observable(spread_s, provisional):
+    """Pairs whose minima scatter around 60 ms: the mean cost has one valley, but its jackknife
+    standard error is over max_stderr_s. Up to max_provisional_stderr_s the minimum is offered for
+    compensation (provisional_s), never as the estimate (value_s)."""
+    cam = load_camera_yaml(RECORDINGS / "orbit_track" / "camera.yaml")
+    est = LatencyEstimator(lambda t: None, cam)
+    g = est.grid
+    from dmtrack.geometry.latency import _Pair
+
+    rng = np.random.default_rng(3)
+    for k in range(64):
+        centre = 0.060 + spread_s * rng.standard_normal()
+        est._pairs.append(_Pair(float(k), k + 0.1, "image", np.zeros((1, 2)), np.zeros((1, 2)), 1e4 * (g - centre) ** 2))
+    est._kind = "image"
+    e = est.estimate
+    assert not e.observable and e.value_s is None, e.describe()
+    if provisional:
+        assert e.reason.startswith("standard error") and 0.004 < e.stderr_s <= 0.015, e.describe()
+        assert e.provisional_s == e.candidate_s and abs(e.provisional_s - 0.060) < 0.015
+    else:
+        assert e.reason.startswith("standard error") and e.stderr_s > 0.015, e.describe()
+        assert e.provisional_s is None

@@ -121,6 +121,8 @@ class LatencyConfig:
     min_sensitivity_mrad  float  RMS image motion per 10 ms error, as an angle (px / fx), below this →
                                  unobservable (hover: the camera barely rotates)
     max_stderr_s          float  jackknife standard error above this → unobservable
+    max_provisional_stderr_s float  ... but up to this, when every other test passes, the cost minimum is
+                                 offered as ``provisional_s``: a better guess than none for compensation
     confidence_scale_s    float  stderr at which confidence is 0.5 (before the sensitivity factor)
     jackknife_blocks      int    blocks of contiguous pairs for the jackknife
     jackknife_window_s    float  each leave-one-block-out minimum is searched within ± this of the full one
@@ -152,6 +154,7 @@ class LatencyConfig:
     max_boxes: int = 200
     min_sensitivity_mrad: float = 0.5
     max_stderr_s: float = 0.004
+    max_provisional_stderr_s: float = 0.015
     confidence_scale_s: float = 0.002
     jackknife_blocks: int = 8
     jackknife_window_s: float = 0.025
@@ -163,7 +166,7 @@ class LatencyConfig:
         if self.smooth_s < 0:
             raise ValueError(f"LatencyConfig.smooth_s must be >= 0, got {self.smooth_s!r}")
         for name in ("step_s", "fit_halfwidth_s", "cap_px", "min_sensitivity_mrad",
-                     "max_stderr_s", "confidence_scale_s", "settle_stderr_s"):
+                     "max_stderr_s", "max_provisional_stderr_s", "confidence_scale_s", "settle_stderr_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LatencyConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.fit_halfwidth_s < self.step_s:
@@ -193,6 +196,9 @@ class LatencyEstimate:
     sensitivity_px  float         RMS px moved by a 10 ms error (the signal)
     sensitivity_mrad float        the same as an angle (sensitivity_px / fx), independent of the resolution
     candidate_s     float | None  the cost minimum even when not observable (diagnostics only)
+    provisional_s   float | None  value_s when observable; else the cost minimum when the standard
+                                  error alone failed and is ≤ max_provisional_stderr_s (to compensate
+                                  with, flagged low confidence; never reported as the estimate)
     cost_min        float         C(δ̂), px²
     reason          str           'ok' or why it is not observable
     """
@@ -206,6 +212,7 @@ class LatencyEstimate:
     sensitivity_px: float = 0.0
     sensitivity_mrad: float = 0.0
     candidate_s: float | None = None
+    provisional_s: float | None = None
     cost_min: float = math.nan
     reason: str = "no pairs"
 
@@ -575,9 +582,11 @@ class LatencyEstimator:
         else:
             reason = "ok"
         ok = reason == "ok"
+        provisional = float(value) if ok or (reason.startswith("standard error") and stderr <= c.max_provisional_stderr_s) else None
         return LatencyEstimate(
             value_s=float(value) if ok else None, confidence=float(conf if ok else min(conf, 0.2)), observable=ok,
             n=n, kind=kind, stderr_s=stderr, sensitivity_px=sens, sensitivity_mrad=sens_mrad, candidate_s=float(value), cost_min=float(cmin),
+            provisional_s=provisional,
             reason=reason,
         )
 
@@ -586,7 +595,8 @@ class LatencyEstimator:
         e = self.estimate
         return {"kind": e.kind, "value_s": e.value_s, "confidence": e.confidence, "observable": e.observable,
                 "pairs": e.n, "pairs_seen": self.pairs_seen, "skipped": dict(self.skipped), "stderr_s": e.stderr_s,
-                "sensitivity_px": e.sensitivity_px, "sensitivity_mrad": e.sensitivity_mrad, "candidate_s": e.candidate_s, "reason": e.reason}
+                "sensitivity_px": e.sensitivity_px, "sensitivity_mrad": e.sensitivity_mrad, "candidate_s": e.candidate_s,
+                "provisional_s": e.provisional_s, "reason": e.reason}
 
 
 def _apply(Hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
