@@ -329,7 +329,8 @@ class LatencyEstimator:
         self._chain_time: list = []        # image path: per flow chain, the stamp of its anchor frame
         self._recent: dict = {}            # detections path: frame index → (stamp, centres) of pair starts
         self._settled: LatencyEstimate | None = None   # the estimate that settled it (None: dense pairs)
-        self._checked_at = -1
+        self._checked_at = 0
+        self._added = 0                    # pairs added so far (the window keeps the last max_pairs)
 
     # -- feeding ----------------------------------------------------------------------------------
     @property
@@ -353,8 +354,8 @@ class LatencyEstimator:
         pairs (a jackknife over few pairs is optimistic); a settled estimate whose standard error grows
         past 2 × ``settle_stderr_s`` (or that becomes unobservable) goes back to dense pairs."""
         c = self.config
-        if c.settled_every != every and self._pairs and len(self._pairs) != self._checked_at and len(self._pairs) % 16 == 0:
-            self._checked_at = len(self._pairs)
+        if c.settled_every != every and self._added != self._checked_at and self._added % 16 == 0:
+            self._checked_at = self._added                  # re-checked every 16 pairs added
             e = self.estimate
             if self._settled is None:
                 if e.observable and e.stderr_s <= c.settle_stderr_s and e.n >= c.settle_min_pairs:
@@ -419,6 +420,10 @@ class LatencyEstimator:
         self._frames += 1
         stride = self._stride(c.det_every)
         is_end, starts = f % stride == 0, (f + c.det_gap) % stride == 0
+        prev = self._recent.get(f - c.det_gap)
+        self._recent = {k: v for k, v in self._recent.items() if k > f - c.det_gap}
+        if not (starts or (is_end and prev is not None)):
+            return False
         boxes = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4)
         if scores is not None:
             s = np.asarray(scores, dtype=np.float64).reshape(-1)
@@ -429,8 +434,6 @@ class LatencyEstimator:
         centres = 0.5 * (boxes[:, :2] + boxes[:, 2:])                          # (M, 2)
         if getattr(self.camera, "has_distortion", False) and len(centres):
             centres = self.camera.undistort_pixels(centres)
-        prev = self._recent.get(f - c.det_gap)
-        self._recent = {k: v for k, v in self._recent.items() if k > f - c.det_gap}
         if starts:
             self._recent[f] = (float(unix_time), centres)
         if is_end and prev is not None:
@@ -453,6 +456,7 @@ class LatencyEstimator:
             return self._skip("no telemetry pose")
         pair.row = row
         self._pairs.append(pair)
+        self._added += 1
         self._cached = None
         return True
 
