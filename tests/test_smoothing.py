@@ -56,6 +56,12 @@ def test_gyro_increment_is_the_body_rotation_and_identity_without_rates():
     assert np.allclose(gyro_increment(w, w, 0.02), expect, atol=1e-15)
     assert np.allclose(gyro_increment(w, -w, 0.02), [1, 0, 0, 0])                  # trapezoid: mean 0
     assert np.array_equal(gyro_increment([np.nan] * 3, w, 0.02), [1.0, 0.0, 0.0, 0.0])
+    # with the sample before: the quadratic through three rates, exact for ω(t) = 1 + 2t + 3t² about x,
+    # samples at t = 0, 0.02, 0.05 (irregular): ∫_0.02^0.05 ω dt = [t + t² + t³] = 0.032217 rad
+    rate = lambda t: np.array([1 + 2 * t + 3 * t * t, 0.0, 0.0])   # noqa: E731
+    dq = gyro_increment(rate(0.02), rate(0.05), 0.03, rate(0.0), 0.02)
+    assert quat_log(dq)[0] == pytest.approx(0.032217, abs=1e-12)
+    assert quat_log(gyro_increment(rate(0.02), rate(0.05), 0.03))[0] == pytest.approx(0.5 * 0.03 * (rate(0.02)[0] + rate(0.05)[0]))
 
 
 def test_fits_equal_weighted_least_squares_and_loo_equals_a_refit():
