@@ -108,6 +108,13 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     for key in ("allowed_senders", "autopilot", "gimbal"):
         if key in values and isinstance(values[key], list):
             values[key] = tuple(values[key])
+    if values.get("telemetry") is not None:
+        from mav.telemetry import telemetry_config_from_dict
+
+        try:
+            values["telemetry"] = telemetry_config_from_dict(values["telemetry"], file=args.config)
+        except ConfigError as exc:
+            raise CliError(str(exc)) from None
     try:
         return AppConfig(**values)
     except (TypeError, ValueError) as exc:

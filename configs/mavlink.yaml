@@ -9,3 +9,8 @@ status_hz: 10.0          # CAMERA_TRACKING_IMAGE_STATUS rate (MAV_CMD_SET_MESSAG
 require_signing: false   # true: drop unsigned commands (give signing_key: path/to/key)
 follow: "off"            # off | gimbal | vehicle
 lost_timeout_s: 3.0      # the selection is released after its target is lost this long
+telemetry:               # mav.telemetry.TelemetryConfig fields (autopilot/gimbal above win)
+  smooth_attitude: true  # smooth samples before interpolating: window chosen from the data, gyro-aided
+  smooth_rates: true     # the ATTITUDE body rates carry the fast motion (vibration is kept)
+  smooth_position: true
+  smooth_gimbal: true

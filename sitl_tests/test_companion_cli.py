@@ -97,6 +97,8 @@ BAD_INPUTS = {
     "recording-missing": (lambda p: ["--recording", str(p / "norec")], "norec"),
     "config-unknown-key": (lambda p: (p / "c.yaml").write_text("status_hertz: 5\n") and ["--config", str(p / "c.yaml")],
                            "status_hertz"),
+    "config-bad-telemetry-key": (lambda p: (p / "c.yaml").write_text("telemetry: {smooth_attitdue: false}\n")
+                                 and ["--config", str(p / "c.yaml")], "telemetry.smooth_attitdue"),
 }
 
 
@@ -116,3 +118,18 @@ def test_bad_input_one_line_error_exit_2(tmp_path, case):
     assert len(errors) == 1 and not others, r.stderr
     assert must_name in errors[0], errors[0]
     assert not (out / "summary.json").exists()
+
+
+def test_shipped_mavlink_yaml_gives_the_default_telemetry_settings_and_a_section_changes_them(tmp_path):
+    import dataclasses
+
+    from companion.app_cli import build_parser, config_from_args
+    from mav.telemetry import TelemetryConfig
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = config_from_args(build_parser().parse_args(["--demo", "--config", str(root / "configs" / "mavlink.yaml")]))
+    shipped = {f.name: getattr(cfg.telemetry, f.name) for f in dataclasses.fields(TelemetryConfig)}
+    assert shipped == {f.name: getattr(TelemetryConfig(), f.name) for f in dataclasses.fields(TelemetryConfig)}
+    (tmp_path / "c.yaml").write_text("telemetry:\n  smooth_attitude: false\n  stale_after_s: 0.8\n")
+    cfg = config_from_args(build_parser().parse_args(["--demo", "--config", str(tmp_path / "c.yaml")]))
+    assert cfg.telemetry.smooth_attitude is False and cfg.telemetry.stale_after_s == 0.8
