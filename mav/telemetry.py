@@ -599,9 +599,11 @@ class TelemetryStore:
 
     def _attitude_row(self, t: float, values, gen: int) -> np.ndarray:
         """(11,) q, ω and P for a new attitude sample: P = P_prev ⊗ Δq (smoothing.gyro_increment, with the
-        sample before that when it is of the same segment) after a sample of the same generation at
-        most stale_after_s earlier (else the identity: a new segment). Rates are NaN when absent or
-        when smooth_rates is off (P then stays constant)."""
+        sample before that when it is of the same segment: the one-sided three-point rule) after a
+        sample of the same generation at most stale_after_s earlier (else the identity: a new
+        segment). The previous step, which now has a later rate, is redone with the centred
+        four-point rule and the previous row's P updated in place (the one-sided rule delays P by
+        ≈ 1 ms at 50 Hz). Rates are NaN when absent or when smooth_rates is off (P then stays constant)."""
         row = np.empty(11)
         row[0:7] = values
         if not self.config.smooth_rates:
@@ -609,17 +611,22 @@ class TelemetryStore:
         row[7:11] = (1.0, 0.0, 0.0, 0.0)
         s = self.attitude
         if len(s):
-            prev = s.values[-1]
             dt = t - float(s.times[-1])
             if s.generations[-1] == gen and 0 < dt <= self.config.stale_after_s:
                 from dmtrack.geometry.smoothing import gyro_increment
 
-                w_before, dt_before = None, 0.0
-                if len(s) >= 2 and s.generations[-2] == gen:
-                    dt_before = float(s.times[-1] - s.times[-2])
-                    if dt_before <= self.config.stale_after_s:
-                        w_before = s.values[-2, 4:7]
-                p = quat4_multiply(prev[7:11], gyro_increment(prev[4:7], row[4:7], dt, w_before, dt_before))
+                V, T = s.values, s.times
+                ok = [k for k in (2, 3) if len(s) >= k and s.generations[-k] == gen
+                      and T[-k + 1] - T[-k] <= self.config.stale_after_s]
+                if ok[:1] == [2]:
+                    # the step before the newest now has a later rate: redo it with the centred rule
+                    before = (V[-3, 4:7], float(T[-2] - T[-3])) if ok == [2, 3] else (None, 0.0)
+                    if before[0] is not None:
+                        p = quat4_multiply(V[-2, 7:11], gyro_increment(V[-2, 4:7], V[-1, 4:7], float(T[-1] - T[-2]),
+                                                                       *before, row[4:7], dt))
+                        V[-1, 7:11] = np.asarray(p) / math.sqrt(sum(x * x for x in p))
+                before = (V[-2, 4:7], float(T[-1] - T[-2])) if ok[:1] == [2] else (None, 0.0)
+                p = quat4_multiply(V[-1, 7:11], gyro_increment(V[-1, 4:7], row[4:7], dt, *before))
                 row[7:11] = np.asarray(p) / math.sqrt(sum(x * x for x in p))
         return row
 

@@ -62,6 +62,33 @@ def test_gyro_increment_is_the_body_rotation_and_identity_without_rates():
     dq = gyro_increment(rate(0.02), rate(0.05), 0.03, rate(0.0), 0.02)
     assert quat_log(dq)[0] == pytest.approx(0.032217, abs=1e-12)
     assert quat_log(gyro_increment(rate(0.02), rate(0.05), 0.03))[0] == pytest.approx(0.5 * 0.03 * (rate(0.02)[0] + rate(0.05)[0]))
+    # with the sample after too: the cubic through four rates, exact for ω(t) = 1 + 2t + 3t² + 40t³,
+    # samples at t = 0, 0.02, 0.05, 0.06: ∫_0.02^0.05 ω dt = [t + t² + t³ + 10t⁴] = 0.032217 + 10(0.05⁴ − 0.02⁴)
+    rate3 = lambda t: np.array([0.0, 1 + 2 * t + 3 * t * t + 40 * t ** 3, 0.0])   # noqa: E731
+    dq = gyro_increment(rate3(0.02), rate3(0.05), 0.03, rate3(0.0), 0.02, rate3(0.06), 0.01)
+    assert quat_log(dq)[1] == pytest.approx(0.032217 + 10 * (0.05 ** 4 - 0.02 ** 4), abs=1e-12)
+
+
+def test_the_store_integrates_the_gyro_without_delaying_it():
+    """A 12 Hz roll vibration sampled at 50 Hz: P (the store's integrated gyro) against the true angle.
+    The one-sided three-point rule alone lags it by ≈ 1 ms; the store redoes each step with the
+    centred rule once the next rate is there, so the lag (regressed on the rate) is ≪ 1 ms."""
+    from mav.telemetry import TelemetryStore
+
+    store = TelemetryStore()
+    A, f = math.radians(0.5), 12.0
+    t = 100.0 + np.arange(200) * 0.02
+    for tk in t:
+        a = A * math.sin(2 * math.pi * f * (tk - 100.0))
+        rate = (A * 2 * math.pi * f * math.cos(2 * math.pi * f * (tk - 100.0)), 0.0, 0.0)
+        store.add_attitude(tk, (math.cos(a / 2), math.sin(a / 2), 0.0, 0.0), rates=rate)
+    P = store.attitude.values[:, 7:11]
+    roll_gyro = 2 * np.arctan2(P[:, 1], P[:, 0])                      # integrated from 0 at t = 100
+    roll = A * np.sin(2 * np.pi * f * (t - 100.0))
+    w = A * 2 * np.pi * f * np.cos(2 * np.pi * f * (t - 100.0))
+    err = roll_gyro[:-1] - roll[:-1]                                   # the newest step is still one-sided
+    lag = -np.sum(err * w[:-1]) / np.sum(w[:-1] ** 2)
+    assert abs(lag) < 2e-4, lag
 
 
 def test_fits_equal_weighted_least_squares_and_loo_equals_a_refit():

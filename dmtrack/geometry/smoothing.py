@@ -225,7 +225,7 @@ def smooth_rows(dt: np.ndarray, valid: np.ndarray, Y: np.ndarray, cands, sigma2,
     return np.nan_to_num(est, nan=0.0), ch
 
 
-def gyro_increment(w0, w1, dt: float, w_before=None, dt_before: float = 0.0) -> np.ndarray:
+def gyro_increment(w0, w1, dt: float, w_before=None, dt_before: float = 0.0, w_after=None, dt_after: float = 0.0) -> np.ndarray:
     """Δq = exp(θ) (4,), the body rotation from the sample with rate ω_0 to the next (ω_1, Δt later).
 
     θ = ∫ ω over the step, ω interpolated through the samples (the coning term is neglected)::
@@ -234,17 +234,34 @@ def gyro_increment(w0, w1, dt: float, w_before=None, dt_before: float = 0.0) -> 
         with ω_{−1} from Δt₋ before ω_0    θ = a ω_{−1} + b ω_0 + c ω_1, the quadratic through the three:
             a = −Δt³ / (6 Δt₋ (Δt₋ + Δt)),   b = Δt² / (6 Δt₋) + Δt / 2,   c = (Δt²/3 + Δt₋ Δt/2) / (Δt₋ + Δt)
             (regular: (−1, 8, 5) Δt / 12)
+        and ω_2 from Δt₊ after ω_1         the cubic through the four, integrated exactly by 2-point
+                                           Gauss–Legendre: θ = ½Δt (p(g₋) + p(g₊)), g± = ½Δt (1 ± 1/√3)
+            (regular: (−1, 13, 13, −1) Δt / 24)
 
-    The three-point rule needs no later sample (the store extends P as samples arrive) and quarters
+    The three-point rule needs no later sample (the store uses it for the newest step) and quarters
     the trapezoid's error on vibration: 2.8 % instead of 6.5 % of the step at 14 Hz sampled at
-    100 Hz, 14 % instead of 20 % at 12 Hz / 50 Hz. The identity when ω_0 or ω_1 is missing (NaN)
-    or Δt ≤ 0; the trapezoid when ω_{−1} is missing.
+    100 Hz, 14 % instead of 20 % at 12 Hz / 50 Hz. But it is one-sided: its error is out of phase
+    with the motion, which delays the integrated attitude by ≈ 1 ms at 50 Hz (and so the capture
+    latency estimated against it, bench_latency.py). The centred four-point rule has neither, and the
+    store switches to it as soon as the next sample is there. The identity when ω_0 or ω_1 is missing
+    (NaN) or Δt ≤ 0; the trapezoid when ω_{−1} is missing; the three-point rule when ω_2 is missing.
     """
     w0 = np.asarray(w0, dtype=np.float64)
     w1 = np.asarray(w1, dtype=np.float64)
     if dt <= 0 or not (np.all(np.isfinite(w0)) and np.all(np.isfinite(w1))):
         return np.array([1.0, 0.0, 0.0, 0.0])
-    if w_before is not None and dt_before > 0 and np.all(np.isfinite(w_before)):
+    has_before = w_before is not None and dt_before > 0 and np.all(np.isfinite(w_before))
+    if has_before and w_after is not None and dt_after > 0 and np.all(np.isfinite(w_after)):
+        x = np.array([-float(dt_before), 0.0, float(dt), float(dt) + float(dt_after)])     # nodes (4,)
+        W = np.stack([np.asarray(w_before, dtype=np.float64), w0, w1, np.asarray(w_after, dtype=np.float64)])
+        g = 0.5 * dt * (1.0 + np.array([-1.0, 1.0]) / np.sqrt(3.0))                        # Gauss points (2,)
+        L = np.ones((2, 4))                                                                 # Lagrange basis at g
+        for i in range(4):
+            for j in range(4):
+                if i != j:
+                    L[:, i] *= (g - x[j]) / (x[i] - x[j])
+        return quat_exp(0.5 * dt * (L.sum(axis=0) @ W))
+    if has_before:
         h1, h2 = float(dt_before), float(dt)
         a = -h2 ** 3 / (6.0 * h1 * (h1 + h2))
         b = h2 * h2 / (6.0 * h1) + 0.5 * h2
