@@ -185,3 +185,22 @@ def test_a_noisy_but_single_minimum_is_provisional_not_observable(spread_s, prov
     else:
         assert e.reason.startswith("standard error") and e.stderr_s > 0.015, e.describe()
         assert e.provisional_s is None
+
+
+def test_a_still_camera_is_unobservable_and_sampled_sparsely(tmp_path):
+    """No vibration, no drift: nothing turns the camera, so no delay can be seen. The estimate is
+    withheld with the reason, and after settle_min_pairs the estimator idles (a pair every 8 frames)."""
+    from dataclasses import replace
+
+    cfg = get_preset("hover", seed=5, frames=300, width=640, height=360, capture_delay_s=0.05, video=False)
+    cfg = replace(cfg, flight=replace(cfg.flight, vibration_deg=0.0, hover_drift_m=0.0))
+    generate(cfg, tmp_path)
+    est = LatencyEstimator(load_tlog_store(tmp_path / "flight.tlog"), load_camera_yaml(tmp_path / "camera.yaml"),
+                           LatencyConfig(settle_min_pairs=96))
+    times = read_frames_csv(tmp_path / "frames.csv")
+    for f, d in read_mot_detections(tmp_path / "det.txt").by_frame(len(times)):
+        est.add_detections(times[f - 1], d.xyxy, d.scores)
+    e = est.estimate
+    assert not e.observable and e.value_s is None and e.provisional_s is None, e.describe()
+    assert "barely rotates" in e.reason and e.sensitivity_mrad < 0.2
+    assert est._settled is not None and 100 <= e.n <= 150      # 96 dense pairs, then one every 8 frames

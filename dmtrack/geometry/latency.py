@@ -106,7 +106,7 @@ class LatencyConfig:
                                  ``image_config`` overrides it)
     det_every, det_gap    int    the same for detection pairs (objects' own motion grows with the gap)
     settle_stderr_s       float  once the estimate is observable with a standard error at most this,
-    settle_min_pairs      int    over at least this many pairs, ...
+    settle_min_pairs      int    over at least this many pairs (or the camera barely rotated over them), ...
     settled_every         int    ... pairs end only every ``settled_every`` frames: slow refinement at a
                                  fraction of the cost (the image path's sparse flow is most of it)
     max_pairs             int    sliding window of pairs kept (older ones are dropped: slow refinement)
@@ -352,18 +352,25 @@ class LatencyEstimator:
 
         Settled = observable, standard error ≤ ``settle_stderr_s`` and at least ``settle_min_pairs``
         pairs (a jackknife over few pairs is optimistic); a settled estimate whose standard error grows
-        past 2 × ``settle_stderr_s`` (or that becomes unobservable) goes back to dense pairs."""
+        past 2 × ``settle_stderr_s`` (or that becomes unobservable) goes back to dense pairs. A camera
+        that barely rotates over ``settle_min_pairs`` pairs (hover, stabilised gimbal) is sampled
+        sparsely too, until the sliding window shows enough motion again."""
         c = self.config
         if c.settled_every != every and self._added != self._checked_at and self._added % 16 == 0:
             self._checked_at = self._added                  # re-checked every 16 pairs added
             e = self.estimate
-            if self._settled is None:
-                if e.observable and e.stderr_s <= c.settle_stderr_s and e.n >= c.settle_min_pairs:
-                    self._settled = e
-                    log.info("latency estimate settled: %s; a new pair every %d frames from now", e.describe(), c.settled_every)
-            elif not (e.observable and e.stderr_s <= 2 * c.settle_stderr_s):
-                self._settled = None
-                log.info("latency estimate no longer settled (%s); dense pairs again", e.describe())
+            precise = e.observable and e.stderr_s <= c.settle_stderr_s and e.n >= c.settle_min_pairs
+            still = e.n >= c.settle_min_pairs and e.sensitivity_mrad < c.min_sensitivity_mrad
+            if self._settled is None and (precise or still):
+                self._settled = e
+                log.info("latency estimate %s: %s; a new pair every %d frames from now",
+                         "settled" if precise else "idle (too little motion)", e.describe(), c.settled_every)
+            elif self._settled is not None:
+                was_still = not self._settled.observable
+                if (was_still and e.sensitivity_mrad >= c.min_sensitivity_mrad) or (
+                        not was_still and not (e.observable and e.stderr_s <= 2 * c.settle_stderr_s)):
+                    self._settled = None
+                    log.info("latency estimate: %s; dense pairs again", e.describe())
         return c.settled_every if self._settled is not None else every
 
     def add_frame(self, unix_time: float, gray) -> bool:
