@@ -11,6 +11,8 @@ For every preset × delay it generates (git-ignored, under --out) one recording 
 and the median ground-point error of the telemetry homography between consecutive frames at
 δ = 0, the true and the estimated delay (ground points: a pixel grid of frame k−1 intersected with
 the ground at the generator's true camera pose, projected into frame k with the true pose).
+``ms/fr``: the estimator's own time per frame (decoding and reading excluded), averaged over the
+clip: dense pairs until the estimate settles (≥ 300 pairs, i.e. after ~10 s), then one every 8 frames.
 Targets: |error| ≤ 5 ms after 10 s (video) / 20 s (detections) on moving presets; hover unobservable.
 """
 from __future__ import annotations
@@ -84,17 +86,23 @@ def one(job: dict) -> dict:
     cam = load_camera_yaml(root / "camera.yaml")
     stamps = read_frames_csv(root / "frames.csv")
     est = LatencyEstimator(store, cam)
-    t0 = time.perf_counter()
+    cost = 0.0                                   # the estimator's own time (not decoding or reading)
     if video:
         with FileSource(root / "video.mp4", frame_times=root / "frames.csv") as src:
             for fr in src:
-                est.add_frame(fr.time, fr.gray)
+                gray = fr.gray
+                t0 = time.perf_counter()
+                est.add_frame(fr.time, gray)
+                cost += time.perf_counter() - t0
     else:
         table = read_mot_detections(root / "det.txt")
         for f, d in table.by_frame(frames):
+            t0 = time.perf_counter()
             est.add_detections(stamps[f - 1], d.xyxy, d.scores)
+            cost += time.perf_counter() - t0
+    t0 = time.perf_counter()
     e = est.estimate
-    cost = time.perf_counter() - t0
+    cost += time.perf_counter() - t0
     sc, _ = build_scenario(cfg, with_texture=False)
     pairs = truth_pairs(sc)
     res = {
