@@ -22,6 +22,7 @@ import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -103,7 +104,10 @@ def one(job: dict) -> dict:
     t0 = time.perf_counter()
     e = est.estimate
     cost += time.perf_counter() - t0
-    sc, _ = build_scenario(cfg, with_texture=False)
+    # the truth from the recording's own seed: an existing folder may come from a run whose --presets
+    # order gave this preset another seed (the seed follows the preset's place in the list)
+    seed = json.loads((root / "meta.json").read_text())["seed"]
+    sc, _ = build_scenario(cfg if seed == cfg.seed else replace(cfg, seed=seed), with_texture=False)
     pairs = truth_pairs(sc)
     res = {
         "preset": preset, "delay_s": delay, "path": "video" if video else "detections", "seconds": seconds,

@@ -85,7 +85,9 @@ def test_detection_pairs_overlap_then_thin_out_once_settled(generated):
     ends = np.array([index[p.t_cur] for p in est._pairs])
     starts = np.array([index[p.t_prev] for p in est._pairs])
     assert np.all(ends - starts == cfg.det_gap)
-    assert est._settled is not None and est._settled.n >= 40, est.estimate.describe()
+    settled = est._settled
+    assert settled is not None, est.estimate.describe()
+    assert settled.n >= 40 or (settled.n >= 13 and settled.stderr_s <= 0.001), settled.describe()   # or a third of both
     steps = np.diff(ends)
     assert np.any(steps == 1)                   # dense while estimating (frames with < 3 boxes leave gaps)
     late = ends > index[est._pairs[-1].t_cur] - 60

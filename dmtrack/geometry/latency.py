@@ -351,7 +351,8 @@ class LatencyEstimator:
         """Frames between pair ends: ``every`` while estimating, ``settled_every`` once settled.
 
         Settled = observable, standard error ≤ ``settle_stderr_s`` and at least ``settle_min_pairs``
-        pairs (a jackknife over few pairs is optimistic); a settled estimate whose standard error grows
+        pairs (a jackknife over few pairs is optimistic), or a third of both (a sharp estimate, e.g.
+        aggressive flight: ~3 s of dense pairs instead of 10); a settled estimate whose standard error grows
         past 2 × ``settle_stderr_s`` (or that becomes unobservable) goes back to dense pairs. A camera
         that barely rotates over ``settle_min_pairs`` pairs (hover, stabilised gimbal) is sampled
         sparsely too, until the sliding window shows enough motion again."""
@@ -359,7 +360,8 @@ class LatencyEstimator:
         if c.settled_every != every and self._added != self._checked_at and self._added % 16 == 0:
             self._checked_at = self._added                  # re-checked every 16 pairs added
             e = self.estimate
-            precise = e.observable and e.stderr_s <= c.settle_stderr_s and e.n >= c.settle_min_pairs
+            precise = e.observable and ((e.stderr_s <= c.settle_stderr_s and e.n >= c.settle_min_pairs) or (
+                e.stderr_s <= c.settle_stderr_s / 3 and e.n >= c.settle_min_pairs // 3))   # very precise: sooner
             still = e.n >= c.settle_min_pairs and e.sensitivity_mrad < c.min_sensitivity_mrad
             if self._settled is None and (precise or still):
                 self._settled = e
