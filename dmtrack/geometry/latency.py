@@ -12,8 +12,9 @@ Observations (one per frame pair k−g → k)
 A pair ends at every frame while estimating (``image_every`` / ``det_every`` = 1) and spans g frames
 (``image_gap`` 4 / ``det_gap`` 2): overlapping pairs still carry independent telemetry noise, so
 they halve the standard error against disjoint ones. Once the estimate has *settled* (observable,
-standard error ≤ ``settle_stderr_s`` over ≥ ``settle_min_pairs`` pairs) a pair ends only every
-``settled_every`` frames: a slow refinement at an eighth of the cost.
+standard error ≤ ``settle_stderr_s`` over ≥ ``settle_min_pairs`` pairs, or a third of both), or the
+camera has barely rotated over ``settle_min_pairs`` pairs, a pair ends only every ``settled_every``
+frames: a slow refinement at a fraction of the cost, dense again when that stops being true.
 ``image``       H_img (3, 3): the sparse-flow homography of the image fallback between frames k−g and k
                 (:class:`~dmtrack.geometry.image_cmc.ImageMotionEstimator`). Residuals on a grid of
                 G points x_g spread over the image::
@@ -108,7 +109,7 @@ class LatencyConfig:
     settle_stderr_s       float  once the estimate is observable with a standard error at most this,
     settle_min_pairs      int    over at least this many pairs (or the camera barely rotated over them), ...
     settled_every         int    ... pairs end only every ``settled_every`` frames: slow refinement at a
-                                 fraction of the cost (the image path's sparse flow is most of it)
+                                 fraction of the cost (a third of both also settles a sharp estimate)
     max_pairs             int    sliding window of pairs kept (older ones are dropped: slow refinement)
     min_pairs             int    fewer pairs → unobservable
     grid                  (int, int)  image path: points per row / column of the comparison grid
