@@ -775,13 +775,20 @@ class TelemetryStore:
 
     # -- queries ------------------------------------------------------------------------------------
     def newest_complete_time(self) -> float | None:
-        """The latest time up to which every non-empty series (attitude, gimbal, local and global
+        """The latest time up to which every live series (attitude, gimbal, local and global
         position) has samples on both sides: poses at or before it are interpolated, never held
-        or extrapolated. None before the first attitude."""
+        or extrapolated. A series that stopped (newest sample more than its max gap behind the
+        newest attitude) is left out: poses no longer use it, and waiting for it would wait forever.
+        None before the first attitude."""
         with self._lock:
-            if not len(self.attitude):
+            newest = self.attitude.last_time()
+            if newest is None:
                 return None
-            return min(s.last_time() for s in (self.attitude, self.gimbal, self.local, self.global_) if len(s))
+            c = self.config
+            ends = [newest] + [s.last_time() for s, gap in ((self.gimbal, c.gimbal_max_gap_s), (self.local, c.position_max_gap_s),
+                                                             (self.global_, c.position_max_gap_s))
+                               if len(s) and newest - s.last_time() <= gap]
+            return min(ends)
 
     def is_stale(self, now: float | None = None) -> bool:
         """True when no attitude was received within ``stale_after_s`` of ``now`` (receive clock;

@@ -280,6 +280,10 @@ def test_newest_complete_time_is_the_oldest_series_end():
     assert store.newest_complete_time() == pytest.approx(100.05)
     # poses up to it are interpolated, past it the position is held
     assert store.pose_at(100.05).position_ned[0] == pytest.approx(1.0)
+    # a position series that stopped (newest sample > position_max_gap_s behind) no longer holds it back
+    for k in range(1, 301):
+        store.add_attitude(100.10 + 0.01 * k, (1.0, 0.0, 0.0, 0.0))     # up to 103.10
+    assert store.newest_complete_time() == pytest.approx(103.10)
 
 
 # -- smoothing (TelemetryConfig.smooth_*; dmtrack.geometry.smoothing) ----------------------------------
