@@ -93,6 +93,12 @@ def test_detection_pairs_overlap_then_thin_out_once_settled(generated):
     late = ends > index[est._pairs[-1].t_cur] - 60
     assert np.all(ends[late] % 8 == 0)          # one pair every 8 frames once settled
     assert abs(est.estimate.value_s - 0.05) <= 0.005, est.estimate.describe()
+    # settled pairs compute only the candidates within ± jackknife_window_s of the settled value
+    row = est._pairs[-1].row
+    inside = np.abs(est.grid - settled.value_s) <= cfg.jackknife_window_s + 1e-9
+    assert np.all(np.isfinite(row[inside])) and np.all(np.isnan(row[~inside]))
+    g, C = est.cost_curve()
+    assert np.all(np.isfinite(C[inside])) and np.all(np.isnan(C[~inside]))
 
 
 def test_two_valleys_are_reported_ambiguous_not_averaged():
@@ -191,7 +197,7 @@ def test_a_noisy_but_single_minimum_is_provisional_not_observable(spread_s, prov
 
 def test_a_still_camera_is_unobservable_and_sampled_sparsely(tmp_path):
     """No vibration, no drift: nothing turns the camera, so no delay can be seen. The estimate is
-    withheld with the reason, and after settle_min_pairs the estimator idles (a pair every 8 frames)."""
+    withheld with the reason, and after settle_min_pairs the estimator idles (a pair every 16 frames)."""
     from dataclasses import replace
 
     cfg = get_preset("hover", seed=5, frames=300, width=640, height=360, capture_delay_s=0.05, video=False)
@@ -205,4 +211,27 @@ def test_a_still_camera_is_unobservable_and_sampled_sparsely(tmp_path):
     e = est.estimate
     assert not e.observable and e.value_s is None and e.provisional_s is None, e.describe()
     assert "barely rotates" in e.reason and e.sensitivity_mrad < 0.2
-    assert est._settled is not None and 100 <= e.n <= 150      # 96 dense pairs, then one every 8 frames
+    assert est._settled is not None and 100 <= e.n <= 130      # 96 dense pairs, then one every 16 frames
+
+
+def test_a_settled_estimate_that_drifts_to_its_window_edge_goes_back_to_the_whole_range():
+    cam = load_camera_yaml(RECORDINGS / "orbit_track" / "camera.yaml")
+    est = LatencyEstimator(lambda t: None, cam, LatencyConfig(min_pairs=4))
+    from dmtrack.geometry.latency import _Pair
+
+    g = est.grid
+    full = lambda centre: 1e5 * (g - centre) ** 2            # noqa: E731
+    for k in range(32):                                      # dense pairs: minimum at 40 ms
+        est._pairs.append(_Pair(float(k), k + 0.1, "image", np.zeros((1, 2)), np.zeros((1, 2)), full(0.040)))
+    est._kind = "image"
+    est._settled, est._window = est.estimate, np.flatnonzero(np.abs(g - 0.040) <= 0.025 + 1e-9)
+    for k in range(32, 96):                                  # the delay moved to 90 ms: settled pairs see 65 ms, the edge
+        row = np.full(len(g), np.nan)
+        row[est._window] = full(0.090)[est._window]
+        est._pairs.append(_Pair(float(k), k + 0.1, "image", np.zeros((1, 2)), np.zeros((1, 2)), row))
+    est._cached, est._added = None, 96
+    e = est.estimate
+    assert not e.observable and "edge of the searched range [16, 64] ms" in e.reason, e.describe()
+    assert est._stride(1) == 1                               # unsettled: dense pairs, whole range again
+    assert est._window is None and est._settled is None
+    assert est.n_pairs == 32 and np.all(np.isfinite(est.cost_curve()[1]))   # the partial pairs were dropped

@@ -14,7 +14,9 @@ A pair ends at every frame while estimating (``image_every`` / ``det_every`` = 1
 they halve the standard error against disjoint ones. Once the estimate has *settled* (observable,
 standard error ≤ ``settle_stderr_s`` over ≥ ``settle_min_pairs`` pairs, or a third of both), or the
 camera has barely rotated over ``settle_min_pairs`` pairs, a pair ends only every ``settled_every``
-frames: a slow refinement at a fraction of the cost, dense again when that stops being true.
+(``idle_every``) frames, and a settled pair computes only the candidates within
+± ``jackknife_window_s`` of the settled value: a slow refinement at a fraction of the cost, dense and
+over the whole range again when that stops being true.
 ``image``       H_img (3, 3): the sparse-flow homography of the image fallback between frames k−g and k
                 (:class:`~dmtrack.geometry.image_cmc.ImageMotionEstimator`). Residuals on a grid of
                 G points x_g spread over the image::
@@ -110,6 +112,7 @@ class LatencyConfig:
     settle_min_pairs      int    over at least this many pairs (or the camera barely rotated over them), ...
     settled_every         int    ... pairs end only every ``settled_every`` frames: slow refinement at a
                                  fraction of the cost (a third of both also settles a sharp estimate)
+    idle_every            int    the same for a camera that barely rotated (only watching for motion)
     max_pairs             int    sliding window of pairs kept (older ones are dropped: slow refinement)
     min_pairs             int    fewer pairs → unobservable
     grid                  (int, int)  image path: points per row / column of the comparison grid
@@ -144,6 +147,7 @@ class LatencyConfig:
     settle_stderr_s: float = 0.0015
     settle_min_pairs: int = 300
     settled_every: int = 8
+    idle_every: int = 16
     max_pairs: int = 1200
     min_pairs: int = 15
     grid: tuple = (6, 4)
@@ -172,7 +176,7 @@ class LatencyConfig:
                 raise ValueError(f"LatencyConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.fit_halfwidth_s < self.step_s:
             raise ValueError("LatencyConfig.fit_halfwidth_s must be >= step_s (the parabola needs 3 samples)")
-        for name in ("image_every", "image_gap", "image_width_px", "det_every", "det_gap", "settled_every", "settle_min_pairs", "max_pairs", "min_pairs",
+        for name in ("image_every", "image_gap", "image_width_px", "det_every", "det_gap", "settled_every", "idle_every", "settle_min_pairs", "max_pairs", "min_pairs",
                      "min_boxes", "max_boxes", "jackknife_blocks"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"LatencyConfig.{name} must be >= 1, got {getattr(self, name)!r}")
@@ -330,6 +334,7 @@ class LatencyEstimator:
         self._chain_time: list = []        # image path: per flow chain, the stamp of its anchor frame
         self._recent: dict = {}            # detections path: frame index → (stamp, centres) of pair starts
         self._settled: LatencyEstimate | None = None   # the estimate that settled it (None: dense pairs)
+        self._window: np.ndarray | None = None          # settled: candidate indices new pairs compute
         self._checked_at = 0
         self._added = 0                    # pairs added so far (the window keeps the last max_pairs)
 
@@ -366,6 +371,8 @@ class LatencyEstimator:
             still = e.n >= c.settle_min_pairs and e.sensitivity_mrad < c.min_sensitivity_mrad
             if self._settled is None and (precise or still):
                 self._settled = e
+                if precise:   # new pairs: only the candidates around the value (its poses are most of the cost)
+                    self._window = np.flatnonzero(np.abs(self.grid - e.value_s) <= c.jackknife_window_s + 1e-9)
                 log.info("latency estimate %s: %s; a new pair every %d frames from now",
                          "settled" if precise else "idle (too little motion)", e.describe(), c.settled_every)
             elif self._settled is not None:
@@ -373,8 +380,14 @@ class LatencyEstimator:
                 if (was_still and e.sensitivity_mrad >= c.min_sensitivity_mrad) or (
                         not was_still and not (e.observable and e.stderr_s <= 2 * c.settle_stderr_s)):
                     self._settled = None
+                    if self._window is not None:   # back to the whole range: drop the pairs that lack it
+                        self._window = None
+                        self._pairs = deque((p for p in self._pairs if np.all(np.isfinite(p.row))), maxlen=c.max_pairs)
+                        self._cached = None
                     log.info("latency estimate: %s; dense pairs again", e.describe())
-        return c.settled_every if self._settled is not None else every
+        if self._settled is None:
+            return every
+        return c.settled_every if self._settled.observable else c.idle_every
 
     def add_frame(self, unix_time: float, gray) -> bool:
         """A video frame (stamp, gray (H, W) uint8), every frame in order. Frame k ends the pair
@@ -471,12 +484,12 @@ class LatencyEstimator:
         return True
 
     # -- cost -------------------------------------------------------------------------------------
-    def _states(self, t: float):
-        """Camera states at t − δ_j for every candidate: q (n, 4), c (n, 3), h (n,), position frame,
-        interpolated between the cached grid samples (nlerp; the grid is the candidates' step).
+    def _states(self, t: float, deltas: np.ndarray):
+        """Camera states at t − δ_j for the candidates δ (n,): q (n, 4), c (n, 3), h (n,), position
+        frame, interpolated between the cached grid samples (nlerp; the grid is the candidates' step).
         c and h are None when a sample has no position or the samples mix position frames."""
         step = self.config.step_s
-        x = (t - self.grid) / step                                             # (n,) grid coordinates
+        x = (t - deltas) / step                                                # (n,) grid coordinates
         i0 = np.floor(x).astype(np.int64)
         a = x - i0
         lo = int(i0.min())
@@ -495,15 +508,16 @@ class LatencyEstimator:
         h = (1 - a) * Hh[k0] + a * Hh[k0 + 1]
         return q, c, h, int(frames[0])
 
-    def homographies(self, t_prev: float, t_cur: float) -> np.ndarray | None:
-        """H_tel(δ_j) (n, 3, 3) for every candidate, or None when a pose is missing.
+    def homographies(self, t_prev: float, t_cur: float, deltas: np.ndarray | None = None) -> np.ndarray | None:
+        """H_tel(δ_j) (n, 3, 3) for every candidate (or the offsets ``deltas``), or None when a pose is missing.
 
         Same maths as :class:`~dmtrack.geometry.homography.TelemetryHomography`, batched over δ::
 
             R = R_c2ᵀ R_c1,  t = R_c2ᵀ (c1 − c2),  n = −R_c1ᵀ e_d,  H = K (R − t nᵀ / h1) K⁻¹
         """
-        s0 = self._states(t_prev)
-        s1 = self._states(t_cur) if s0 is not None else None
+        deltas = self.grid if deltas is None else deltas
+        s0 = self._states(t_prev, deltas)
+        s1 = self._states(t_cur, deltas) if s0 is not None else None
         if s1 is None:
             return None
         R1 = quat_to_matrix(s0[0])                                             # (n, 3, 3) R_ned_c1
@@ -519,20 +533,25 @@ class LatencyEstimator:
         return Hs / Hs[:, 2:3, 2:3]
 
     def _rows(self, pair: _Pair) -> np.ndarray | None:
-        """c_p(δ_j) (n_grid,) on the candidate grid, or None when a pose is missing."""
-        Hs = self.homographies(pair.t_prev, pair.t_cur)
+        """c_p(δ_j) (n_grid,) on the candidate grid, or None when a pose is missing. Once settled,
+        only the candidates of ``_window`` are computed (NaN elsewhere): a third of the poses."""
+        cols = np.arange(len(self.grid)) if self._window is None else self._window
+        Hs = self.homographies(pair.t_prev, pair.t_cur, self.grid[cols])
         if Hs is None:
             return None
         warped = _apply(Hs, pair.src)                                          # (n, P, 2)
+        row = np.full(len(self.grid), np.nan)
         if pair.kind == "image":
             e2 = np.sum((warped - pair.dst[None]) ** 2, axis=2)                # (n, G) |e_g|²
-            return np.minimum(np.median(e2, axis=1), self.config.cap_px ** 2)
+            row[cols] = np.minimum(np.median(e2, axis=1), self.config.cap_px ** 2)
+            return row
         from scipy.spatial import cKDTree
 
         n, m = warped.shape[:2]
         d, _ = cKDTree(pair.dst).query(warped.reshape(-1, 2), k=1, distance_upper_bound=self._gate)
         d2 = np.minimum(d.reshape(n, m) ** 2, self._gate ** 2)                 # (n, M) nearest neighbour², truncated
-        return d2.mean(axis=1)
+        row[cols] = d2.mean(axis=1)
+        return row
 
     # -- estimate ---------------------------------------------------------------------------------
     @property
@@ -543,8 +562,13 @@ class LatencyEstimator:
         """(δ (n_grid,), C(δ) (n_grid,)): the mean cost over the pairs kept (diagnostics, plots)."""
         if not self._pairs:
             return self.grid.copy(), np.full(len(self.grid), np.nan)
-        C = np.mean([p.row for p in self._pairs], axis=0)
-        return self.grid.copy(), (_smooth(C, self._kernel) if smoothed else C)
+        F = np.array([p.row for p in self._pairs])
+        ok = np.all(np.isfinite(F), axis=0)                                   # the columns every pair has
+        C = np.full(len(self.grid), np.nan)
+        C[ok] = F[:, ok].mean(axis=0)
+        if smoothed:
+            C[ok] = _smooth(C[ok], self._kernel)
+        return self.grid.copy(), C
 
     @property
     def estimate(self) -> LatencyEstimate:
@@ -553,11 +577,11 @@ class LatencyEstimator:
             self._cached = self._estimate()
         return self._cached
 
-    def _fit(self, C: np.ndarray, near: float | None = None) -> tuple[float, float, float, bool]:
+    def _fit(self, C: np.ndarray, grid: np.ndarray, near: float | None = None) -> tuple[float, float, float, bool]:
         Cs = _smooth(C, self._kernel)
         if near is not None:   # the jackknife: the local minimum within ± jackknife_window_s of the full estimate
-            Cs = np.where(np.abs(self.grid - near) <= self.config.jackknife_window_s, Cs, np.inf)
-        return _parabola_min(self.grid, Cs, self.config.fit_halfwidth_s)
+            Cs = np.where(np.abs(grid - near) <= self.config.jackknife_window_s, Cs, np.inf)
+        return _parabola_min(grid, Cs, self.config.fit_halfwidth_s)
 
     def _estimate(self) -> LatencyEstimate:
         c = self.config
@@ -566,7 +590,11 @@ class LatencyEstimator:
         if n == 0:
             return LatencyEstimate(None, 0.0, False, 0, kind, reason="no pairs")
         F = np.array([p.row for p in self._pairs])                              # (n, n_grid)
-        value, a, cmin, interior = self._fit(F.mean(axis=0))
+        ok = np.all(np.isfinite(F), axis=0)          # settled pairs have the window's columns only
+        if ok.sum() < 3:
+            return LatencyEstimate(None, 0.0, False, n, kind, reason="no candidate common to the pairs")
+        grid, F = self.grid[ok], F[:, ok]
+        value, a, cmin, interior = self._fit(F.mean(axis=0), grid)
         sens = math.sqrt(max(a, 0.0)) * 0.010                                  # RMS px per 10 ms
         sens_mrad = 1000.0 * sens / self._H.K[0, 0]                            # the same as an angle
         # delete-one-block jackknife over contiguous blocks of pairs
@@ -576,10 +604,10 @@ class LatencyEstimator:
             blocks = np.array_split(np.arange(n), B)
             total = F.sum(axis=0)
             loo = [(total - F[b].sum(axis=0)) / (n - len(b)) for b in blocks]
-            vals = np.array([self._fit(C, near=value)[0] for C in loo])
+            vals = np.array([self._fit(C, grid, near=value)[0] for C in loo])
             stderr = float(math.sqrt((B - 1) / B * np.sum((vals - vals.mean()) ** 2)))
             # a second valley: some leave-one-block-out cost has its global minimum elsewhere
-            far = [g for g in (self._fit(C)[0] for C in loo) if abs(g - value) > c.jackknife_window_s]
+            far = [g for g in (self._fit(C, grid)[0] for C in loo) if abs(g - value) > c.jackknife_window_s]
         conf = 1.0 / (1.0 + (stderr / c.confidence_scale_s) ** 2) * min(1.0, sens_mrad / c.min_sensitivity_mrad) ** 2
         if n < c.min_pairs:
             reason = f"only {n} pairs (< {c.min_pairs})"
@@ -587,7 +615,7 @@ class LatencyEstimator:
             reason = (f"the camera barely rotates: a 10 ms error moves the image {sens:.2f} px = {sens_mrad:.2f} mrad "
                       f"(< {c.min_sensitivity_mrad} mrad): hovering, or a gimbal holding the view steady")
         elif not interior:
-            reason = f"cost minimum at the edge of the searched range [{1000 * c.min_s:.0f}, {1000 * c.max_s:.0f}] ms"
+            reason = f"cost minimum at the edge of the searched range [{1000 * grid[0]:.0f}, {1000 * grid[-1]:.0f}] ms"
         elif far:
             reason = (f"ambiguous: without one block of pairs the cost minimum moves to {1000 * far[0]:.1f} ms "
                       f"(vs {1000 * value:.1f} ms)")
