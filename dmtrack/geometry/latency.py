@@ -354,14 +354,17 @@ class LatencyEstimator:
         return False
 
     def _stride(self, every: int) -> int:
-        """Frames between pair ends: ``every`` while estimating, ``settled_every`` once settled.
+        """Frames between pair ends: ``every`` while estimating, ``settled_every`` once settled,
+        ``idle_every`` while idle.
 
         Settled = observable, standard error ≤ ``settle_stderr_s`` and at least ``settle_min_pairs``
         pairs (a jackknife over few pairs is optimistic), or a third of both (a sharp estimate, e.g.
-        aggressive flight: ~3 s of dense pairs instead of 10); a settled estimate whose standard error grows
-        past 2 × ``settle_stderr_s`` (or that becomes unobservable) goes back to dense pairs. A camera
-        that barely rotates over ``settle_min_pairs`` pairs (hover, stabilised gimbal) is sampled
-        sparsely too, until the sliding window shows enough motion again."""
+        aggressive flight: ~3 s of dense pairs instead of 10). New pairs then compute only the
+        candidates within ± ``jackknife_window_s`` of the settled value (``_window``). A settled
+        estimate whose standard error grows past 2 × ``settle_stderr_s``, or that becomes
+        unobservable (e.g. its minimum reaches the window's edge), goes back to dense pairs over the
+        whole range. Idle = the camera barely rotated over ``settle_min_pairs`` pairs (hover,
+        stabilised gimbal), until the sliding window shows enough motion again."""
         c = self.config
         if c.settled_every != every and self._added != self._checked_at and self._added % 16 == 0:
             self._checked_at = self._added                  # re-checked every 16 pairs added
@@ -374,7 +377,8 @@ class LatencyEstimator:
                 if precise:   # new pairs: only the candidates around the value (its poses are most of the cost)
                     self._window = np.flatnonzero(np.abs(self.grid - e.value_s) <= c.jackknife_window_s + 1e-9)
                 log.info("latency estimate %s: %s; a new pair every %d frames from now",
-                         "settled" if precise else "idle (too little motion)", e.describe(), c.settled_every)
+                         "settled" if precise else "idle (too little motion)", e.describe(),
+                         c.settled_every if precise else c.idle_every)
             elif self._settled is not None:
                 was_still = not self._settled.observable
                 if (was_still and e.sensitivity_mrad >= c.min_sensitivity_mrad) or (
