@@ -98,7 +98,7 @@ class AppConfig:
     allowed_senders: tuple[int | str, ...] = (255,)
     beacon_sysid: int = 2
     signing_key: str | None = None
-    telemetry: object = None   # TelemetryConfig, or the --config file's telemetry: mapping (smoothing, staleness)
+    telemetry: object = None   # mav.telemetry.TelemetryConfig (--config's telemetry: section); None: defaults
     require_signing: bool = False
     lost_timeout_s: float = 3.0
     status_hz: float = 10.0
@@ -143,7 +143,7 @@ class Companion:
         from mav.camera_protocol import CameraIdentity, CameraReporter, MessageSchedule, ReportRates
         from mav.commands import CommandConfig, CommandHandler
         from mav.follow import FollowConfig, FollowEncoder, SafetyConfig, SafetyGate
-        from mav.telemetry import TelemetryConfig, TelemetryStore, telemetry_config_from_dict
+        from mav.telemetry import TelemetryConfig, TelemetryStore
 
         self.config = config
         self.camera = camera
@@ -153,7 +153,7 @@ class Companion:
         self.latency, auto_latency = self._latency()
         tracker_cfg = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
         self.tracker = Tracker(tracker_cfg)
-        tel = config.telemetry if isinstance(config.telemetry, TelemetryConfig) else telemetry_config_from_dict(config.telemetry)
+        tel = config.telemetry or TelemetryConfig()
         self.store = TelemetryStore(replace(tel, autopilot=tuple(config.autopilot), gimbal=tuple(config.gimbal)))
         self.cmc = make_cmc_source(config.cmc, pose_provider=self.store.pose_at, camera=camera, latency_s=self.latency)
         self.latency_estimator = None

@@ -98,7 +98,7 @@ BAD_INPUTS = {
     "config-unknown-key": (lambda p: (p / "c.yaml").write_text("status_hertz: 5\n") and ["--config", str(p / "c.yaml")],
                            "status_hertz"),
     "config-bad-telemetry-key": (lambda p: (p / "c.yaml").write_text("telemetry: {smooth_attitdue: false}\n")
-                                 and ["--config", str(p / "c.yaml")], "telemetry.smooth_attitdue"),
+                                 and ["--config", str(p / "c.yaml")], "c.yaml: telemetry.smooth_attitdue"),
 }
 
 
@@ -131,5 +131,16 @@ def test_shipped_mavlink_yaml_gives_the_default_telemetry_settings_and_a_section
     shipped = {f.name: getattr(cfg.telemetry, f.name) for f in dataclasses.fields(TelemetryConfig)}
     assert shipped == {f.name: getattr(TelemetryConfig(), f.name) for f in dataclasses.fields(TelemetryConfig)}
     (tmp_path / "c.yaml").write_text("telemetry:\n  smooth_attitude: false\n  stale_after_s: 0.8\n")
-    cfg = config_from_args(build_parser().parse_args(["--demo", "--config", str(tmp_path / "c.yaml")]))
+    cfg = config_from_args(build_parser().parse_args(["--demo", "--config", str(tmp_path / "c.yaml"), "--out", str(tmp_path)]))
     assert cfg.telemetry.smooth_attitude is False and cfg.telemetry.stale_after_s == 0.8
+    from companion.app import Companion
+    from companion.app_cli import open_pipeline
+
+    camera, source, detector, link = open_pipeline(cfg)
+    try:   # the store the app reads telemetry with has the section's settings and the ids of the flags
+        store = Companion(cfg, camera, source, detector, link).store
+        assert store.config.smooth_attitude is False and store.config.stale_after_s == 0.8
+        assert store.config.autopilot == cfg.autopilot
+    finally:
+        link.close()
+        source.close()
