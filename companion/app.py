@@ -243,7 +243,8 @@ class Companion:
         while budget and q and newest is not None and q[0][0] + _LATENCY_TELEMETRY_MARGIN_S <= newest:
             budget -= 1
             t, gray = q.popleft()
-            if self.latency_estimator.add_frame(t, gray):
+            # an estimate costs 1-3 ms (8 + 8 jackknife fits over up to 1200 pairs): look every 8th pair
+            if self.latency_estimator.add_frame(t, gray) and self.latency_estimator.pairs_added % 8 == 0:
                 self._adopt_latency(frame.index)
 
     def _adopt_latency(self, frame_index: int) -> None:

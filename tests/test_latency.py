@@ -229,7 +229,7 @@ def test_a_settled_estimate_that_drifts_to_its_window_edge_goes_back_to_the_whol
         row = np.full(len(g), np.nan)
         row[est._window] = full(0.090)[est._window]
         est._pairs.append(_Pair(float(k), k + 0.1, "image", np.zeros((1, 2)), np.zeros((1, 2)), row))
-    est._cached, est._added = None, 96
+    est._cached, est.pairs_added = None, 96
     e = est.estimate
     assert not e.observable and "edge of the searched range [16, 64] ms" in e.reason, e.describe()
     assert est._stride(1) == 1                               # unsettled: dense pairs, whole range again

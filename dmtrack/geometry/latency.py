@@ -302,6 +302,7 @@ class LatencyEstimator:
     ----------
     grid : (n_grid,) s        candidate offsets
     pairs_seen : int          pairs offered (including skipped ones)
+    pairs_added : int         pairs used so far (the window keeps the last ``max_pairs``)
     skipped : dict            reason → count of pairs not used
     """
 
@@ -336,7 +337,7 @@ class LatencyEstimator:
         self._settled: LatencyEstimate | None = None   # the estimate that settled it (None: dense pairs)
         self._window: np.ndarray | None = None          # settled: candidate indices new pairs compute
         self._checked_at = 0
-        self._added = 0                    # pairs added so far (the window keeps the last max_pairs)
+        self.pairs_added = 0               # pairs added so far (the window keeps the last max_pairs)
 
     # -- feeding ----------------------------------------------------------------------------------
     @property
@@ -366,8 +367,8 @@ class LatencyEstimator:
         whole range. Idle = the camera barely rotated over ``settle_min_pairs`` pairs (hover,
         stabilised gimbal), until the sliding window shows enough motion again."""
         c = self.config
-        if c.settled_every != every and self._added != self._checked_at and self._added % 16 == 0:
-            self._checked_at = self._added                  # re-checked every 16 pairs added
+        if c.settled_every != every and self.pairs_added != self._checked_at and self.pairs_added % 16 == 0:
+            self._checked_at = self.pairs_added            # re-checked every 16 pairs added
             e = self.estimate
             precise = e.observable and ((e.stderr_s <= c.settle_stderr_s and e.n >= c.settle_min_pairs) or (
                 e.stderr_s <= c.settle_stderr_s / 3 and e.n >= c.settle_min_pairs // 3))   # very precise: sooner
@@ -483,7 +484,7 @@ class LatencyEstimator:
             return self._skip("no telemetry pose")
         pair.row = row
         self._pairs.append(pair)
-        self._added += 1
+        self.pairs_added += 1
         self._cached = None
         return True
 
