@@ -1,10 +1,14 @@
-"""Fixtures shared by tests/ and sitl_tests/."""
+"""Fixtures shared by tests/ and sitl_tests/; tests/ is put on sys.path so that sitl_tests can use
+its helper modules (net_helpers) too."""
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
+if str(ROOT / "tests") not in sys.path:
+    sys.path.insert(0, str(ROOT / "tests"))
 
 
 @pytest.fixture

@@ -31,20 +31,13 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from mav.camera_protocol import decode_track_list  # noqa: E402
+from net_helpers import free_port  # noqa: E402 - tests/, on sys.path through the root conftest
 
 REC = Path(__file__).parent / "recordings" / "orbit_track"
 ACTIVE, COASTING, IDLE = 1, 8, 0
 GCS = (255, 190)
 CAMERA = (1, 100)
 STARTUP_S = 20.0            # interpreter + imports + first frame on a loaded 2-core machine
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def read_tlog(path: Path, skip=lambda m: False) -> list[tuple[float, bytes]]:

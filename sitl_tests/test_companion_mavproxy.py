@@ -17,10 +17,8 @@ and ``MAVPROXY_PYTHONPATH=/tmp/mavproxy_env``; otherwise it skips.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import os
 import queue
 import socket
 import subprocess
@@ -31,18 +29,9 @@ import time
 import pytest
 
 from test_companion_live import (  # noqa: I001 - helpers of the sibling live test
-    ACTIVE, IDLE, REC, STARTUP_S, Autopilot, free_port, is_type, pick_track, read_tlog, start_companion, stop,
+    ACTIVE, IDLE, REC, STARTUP_S, Autopilot, free_port, pick_track, read_tlog, start_companion, stop,
 )
-
-
-def mavproxy_env() -> dict | None:
-    extra = os.environ.get("MAVPROXY_PYTHONPATH")
-    if extra and os.path.isdir(os.path.join(extra, "MAVProxy")):
-        return dict(os.environ, PYTHONPATH=extra + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    if importlib.util.find_spec("MAVProxy") is not None:
-        return dict(os.environ)
-    return None
-
+from net_helpers import mavproxy_env  # noqa: E402 - tests/, on sys.path through the root conftest
 
 ENV = mavproxy_env()
 pytestmark = pytest.mark.skipif(ENV is None, reason="MAVProxy not installed: set MAVPROXY_PYTHONPATH to a folder "

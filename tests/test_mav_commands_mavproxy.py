@@ -8,8 +8,6 @@ and ``MAVPROXY_PYTHONPATH=/tmp/mavproxy_env``; otherwise it skips.
 """
 from __future__ import annotations
 
-import importlib.util
-import os
 import queue
 import subprocess
 import sys
@@ -21,16 +19,7 @@ import pytest
 from mav.camera_protocol import CameraReporter
 from mav.commands import CommandHandler, Resolution
 from mav.connection import MavLink
-from net_helpers import free_port  # noqa: E402
-
-
-def mavproxy_env() -> dict | None:
-    extra = os.environ.get("MAVPROXY_PYTHONPATH")
-    if extra and os.path.isdir(os.path.join(extra, "MAVProxy")):
-        return dict(os.environ, PYTHONPATH=extra + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    if importlib.util.find_spec("MAVProxy") is not None:
-        return dict(os.environ)
-    return None
+from net_helpers import free_port, mavproxy_env  # noqa: E402
 
 
 ENV = mavproxy_env()
