@@ -20,8 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from companion.app import AppConfig, Companion  # noqa: E402
-from companion.app_cli import open_pipeline  # noqa: E402
+from app_helpers import run_recording  # noqa: E402
 from dmtrack.formats.mot import read_mot_results  # noqa: E402
 from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
 
@@ -59,15 +58,7 @@ def rewrite_heartbeats(src: Path, dst: Path, base_mode: int | None = None, custo
 
 
 def run(out: Path, follow: str, tlog: Path = REC / "flight.tlog") -> tuple[dict, list]:
-    cfg = AppConfig(video=str(REC / "video.mp4"), frame_times=str(REC / "frames.csv"), mav=str(tlog),
-                    camera=str(REC / "camera.yaml"), detector=f"dets:{REC / 'det.txt'}", out=str(out),
-                    annotate=False, latency=0.03, follow=follow)
-    camera, source, detector, link = open_pipeline(cfg)
-    try:
-        summary = Companion(cfg, camera, source, detector, link).run()
-    finally:
-        link.close()
-        source.close()
+    summary = run_recording(REC, out, mav=str(tlog), latency=0.03, follow=follow)
     conn = mavutil.mavlink_connection(str(out / "companion.tlog"))
     msgs = []
     while (m := conn.recv_match()) is not None:

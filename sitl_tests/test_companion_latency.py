@@ -11,21 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from companion.app import AppConfig, Companion
-from companion.app_cli import open_pipeline
+from app_helpers import run_recording as run
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def run(rec: Path, out: Path) -> dict:
-    cfg = AppConfig(video=str(rec / "video.mp4"), frame_times=str(rec / "frames.csv"), mav=str(rec / "flight.tlog"),
-                    camera=str(rec / "camera.yaml"), detector=f"dets:{rec / 'det.txt'}", out=str(out), annotate=False)
-    camera, source, detector, link = open_pipeline(cfg)
-    try:
-        return Companion(cfg, camera, source, detector, link).run()
-    finally:
-        link.close()
-        source.close()
 
 
 @pytest.mark.parametrize("name", ["aggressive_gimbal", "orbit_track"])

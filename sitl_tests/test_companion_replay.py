@@ -18,8 +18,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from companion.app import AppConfig, Companion  # noqa: E402
-from companion.app_cli import open_pipeline  # noqa: E402
+from app_helpers import run_recording  # noqa: E402
 from dmtrack.boxes import iou_matrix  # noqa: E402
 from dmtrack.formats.mot import read_mot_results  # noqa: E402
 from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
@@ -30,15 +29,7 @@ ACTIVE, COASTING = 1, 8
 
 
 def run_replay(out: Path, det_path: Path | None = None, **overrides) -> dict:
-    cfg = AppConfig(video=str(REC / "video.mp4"), frame_times=str(REC / "frames.csv"), mav=str(REC / "flight.tlog"),
-                    camera=str(REC / "camera.yaml"), detector=f"dets:{det_path or REC / 'det.txt'}",
-                    out=str(out), annotate=False, latency=0.03, **overrides)
-    camera, source, detector, link = open_pipeline(cfg)
-    try:
-        return Companion(cfg, camera, source, detector, link).run()
-    finally:
-        link.close()
-        source.close()
+    return run_recording(REC, out, detector=f"dets:{det_path or REC / 'det.txt'}", latency=0.03, **overrides)
 
 
 def read_sent(tlog: Path) -> list:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import random
 import time
 
@@ -18,7 +17,7 @@ import numpy as np
 import pytest
 
 from dmtrack.formats.mot import read_mot_results
-from test_fault_kit import (ACTIVE, CAMERA, GCS, IDLE, STOP, T0, TRACK_POINT, FakeDetector, FakeSource, SynthTlog,
+from test_fault_kit import (ACTIVE, IDLE, STOP, T0, TRACK_POINT, FakeDetector, FakeSource, SynthTlog,
                             frame_times, one_target, read_tlog_records, run_app, write_tlog)
 
 FOLLOW_TYPES = ("FOLLOW_TARGET", "SET_POSITION_TARGET_LOCAL_NED")
