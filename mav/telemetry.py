@@ -667,16 +667,22 @@ class TelemetryStore:
             self._last_att_recv = recv_unix
         return ok
 
-    def _on_attitude_quaternion(self, msg, recv_unix) -> bool:
-        q = (msg.q1, msg.q2, msg.q3, msg.q4)
+    def _unit_quaternion(self, q, what: str) -> np.ndarray | None:
+        """q (4,) normalised, or None (dropped and logged) when it is not finite or far from unit norm."""
         if not _finite(*q):
-            self._drop("nan", "ATTITUDE_QUATERNION q = %r is not finite", q)
-            return False
+            self._drop("nan", "%s q = %r is not finite", what, q)
+            return None
         n = math.sqrt(sum(v * v for v in q))
         if abs(n - 1.0) > 0.1:
-            self._drop("bad_quaternion", "ATTITUDE_QUATERNION q = %r has norm %.3f (expected 1)", q, n)
+            self._drop("bad_quaternion", "%s q = %r has norm %.3f (expected 1)", what, q, n)
+            return None
+        return np.asarray(q, dtype=np.float64) / n
+
+    def _on_attitude_quaternion(self, msg, recv_unix) -> bool:
+        q = self._unit_quaternion((msg.q1, msg.q2, msg.q3, msg.q4), "ATTITUDE_QUATERNION")
+        if q is None:
             return False
-        vals = np.concatenate([np.asarray(q) / n, _rates(msg)])
+        vals = np.concatenate([q, _rates(msg)])
         ok = self._place(self.attitude, self.clock, msg.time_boot_ms, recv_unix, vals, "ATTITUDE_QUATERNION", "attitude")
         if ok:
             self._last_att_recv = recv_unix
@@ -700,18 +706,13 @@ class TelemetryStore:
         return self._place(self.global_, self.clock, msg.time_boot_ms, recv_unix, vals, "GLOBAL_POSITION_INT", "global")
 
     def _on_gimbal(self, msg, recv_unix) -> bool:
-        q = tuple(msg.q)
-        if not _finite(*q):
-            self._drop("nan", "GIMBAL_DEVICE_ATTITUDE_STATUS q = %r is not finite", q)
-            return False
-        n = math.sqrt(sum(v * v for v in q))
-        if abs(n - 1.0) > 0.1:
-            self._drop("bad_quaternion", "GIMBAL_DEVICE_ATTITUDE_STATUS q = %r has norm %.3f (expected 1)", q, n)
+        q = self._unit_quaternion(tuple(msg.q), "GIMBAL_DEVICE_ATTITUDE_STATUS")
+        if q is None:
             return False
         if self.gimbal_clock is not self.clock and self.clock.skew is not None:
             self.gimbal_clock.skew = self.clock.skew   # put the gimbal in the autopilot's UNIX time base
         flags = int(msg.flags)
-        vals = (q[0] / n, q[1] / n, q[2] / n, q[3] / n, float(flags))
+        vals = (*q, float(flags))
         return self._place(self.gimbal, self.gimbal_clock, msg.time_boot_ms, recv_unix, vals, "GIMBAL_DEVICE_ATTITUDE_STATUS", "gimbal")
 
     def _on_system_time(self, msg, recv_unix) -> bool:
