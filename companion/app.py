@@ -252,9 +252,10 @@ class Companion:
         # Early estimates from a few pairs can look observable on a nearly still camera (a flat cost
         # with a spurious minimum, seen on the hover demo at 17-20 pairs): adopt from 60 pairs on,
         # and change the adopted value only by more than its standard error (no log spam).
-        # A provisional value (only its standard error too large) beats the 0 s default too; it is
-        # used, logged as such, and replaced as soon as the estimate is observable.
-        value = est.provisional_s
+        # A provisional value (only its standard error too large) beats the 0 s default, not a
+        # camera.yaml latency_s (as offline.resolve_latency); it is logged as such and replaced as
+        # soon as the estimate is observable.
+        value = est.provisional_s if (est.observable or self.camera.latency_s is None) else None
         if est.n < _LATENCY_MIN_PAIRS or value is None:
             return
         if abs(value - self.latency) < max(1e-3, est.stderr_s) and self._latency_adopted:
