@@ -70,7 +70,10 @@ class AppConfig:
     sysid, compid  the companion's MAVLink ids (the vehicle's sysid, MAV_COMP_ID_CAMERA)
     autopilot      (sysid, compid) telemetry and heartbeats are taken from
     gimbal         (sysid, compid) of the gimbal device
-    allowed_senders  who may command the camera: "SYSID" (any component) or "SYSID:COMPID" entries
+    allowed_senders  who may send control commands besides the autopilot: "SYSID" (any component) or
+                   "SYSID:COMPID" entries (default 255 and 245: QGroundControl / MAVProxy / Mission
+                   Planner and MAVSDK); read-only requests are answered for anyone
+    heartbeat_type camera | onboard_controller (mav.camera_protocol: which ArduPilot looks for)
     beacon_sysid   sysid of the follow beacon (ArduPilot FOLL_SYSID)
     signing_key    MAVLink 2 signing key file (32 raw bytes or 64 hex characters); never logged
     require_signing  drop unsigned commands
@@ -95,7 +98,8 @@ class AppConfig:
     compid: int = 100
     autopilot: tuple[int, int] = (1, 1)
     gimbal: tuple[int, int] = (1, 154)
-    allowed_senders: tuple[int | str, ...] = (255,)
+    allowed_senders: tuple[int | str, ...] = (255, 245)
+    heartbeat_type: str = "camera"
     beacon_sysid: int = 2
     signing_key: str | None = None
     telemetry: object = None   # mav.telemetry.TelemetryConfig (--config's telemetry: section); None: defaults
@@ -164,7 +168,7 @@ class Companion:
 
             self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
         self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
-                                       resolution=(camera.width, camera.height))
+                                       resolution=(camera.width, camera.height), heartbeat_type=config.heartbeat_type)
         self.reporter = CameraReporter(self.identity)
         rates = ReportRates(image_status_hz=config.status_hz)
         self.schedule = MessageSchedule(rates.intervals())
@@ -174,7 +178,7 @@ class Companion:
 
             self.signing = Signing(SigningConfig(key_path=config.signing_key))
         self.commands = CommandHandler(
-            CommandConfig(sysid=config.sysid, compid=config.compid,
+            CommandConfig(sysid=config.sysid, compid=config.compid, autopilot=tuple(config.autopilot),
                           allowed_senders=parse_senders(config.allowed_senders),
                           require_signed=config.require_signing),
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
@@ -378,6 +382,7 @@ class Companion:
             from mav.follow import VehicleHeartbeat
 
             self._vehicle_hb = VehicleHeartbeat.from_msg(msg, now)
+            self.commands.handle(msg, now)   # the autopilot first heard: CAMERA_INFORMATION is pushed
         elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
             for out in self.commands.handle(msg, now):
                 self._send(out, now)

@@ -63,7 +63,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid", type=int, help="our MAVLink system id (default 1, the vehicle's)")
     p.add_argument("--compid", type=int, help="our component id (default 100, MAV_COMP_ID_CAMERA)")
     p.add_argument("--allowed-senders", nargs="+", metavar="SYSID[:COMPID]",
-                   help="who may select/follow/stop: a sysid (any component) or sysid:compid (default 255)")
+                   help="who may select/stop/set rates besides the own autopilot: a sysid (any component) or "
+                        "sysid:compid (default 255 245: QGroundControl/MAVProxy/Mission Planner, MAVSDK)")
+    p.add_argument("--heartbeat-type", choices=("camera", "onboard_controller"),
+                   help="HEARTBEAT type: camera (ArduPilot CAMx_TYPE 5 finds it) or onboard_controller "
+                        "(ArduPilot CAMx_TRK_ENABLE forwards tracking to it); default camera")
     p.add_argument("--beacon-sysid", type=int, help="sysid of the follow beacon = ArduPilot FOLL_SYSID (default 2)")
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes or 64 hex chars)")
     p.add_argument("--require-signing", action="store_true", default=None, help="drop unsigned commands")

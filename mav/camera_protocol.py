@@ -7,8 +7,15 @@ app sends them with ``MavLink.send(msg)`` (the link's source ids must be the cam
 Messages (pymavlink 2.4.50 ``common.xml``, MAVLink 2)
 -----------------------------------------------------
 HEARTBEAT (0)
-    ``type`` MAV_TYPE_CAMERA (30), ``autopilot`` MAV_AUTOPILOT_INVALID (8), ``base_mode`` 0,
-    ``system_status`` MAV_STATE_ACTIVE, 1 Hz by default.
+    ``type`` from ``CameraIdentity.heartbeat_type`` (:data:`HEARTBEAT_TYPES`): MAV_TYPE_CAMERA (30) by
+    default, which ArduPilot's camera backend looks for (AP_Camera_MAVLinkCamV2::find_camera:
+    ``find_by_mavtype_and_compid(MAV_TYPE_CAMERA, MAV_COMP_ID_CAMERA + instance, sysid)``), or
+    MAV_TYPE_ONBOARD_CONTROLLER (18), which AP_Camera_Tracking::set_tracking looks for before it
+    forwards a ground station's track commands to ``CAMx_TRK_SYSID`` / ``CAMx_TRK_COMPID``.
+    ArduPilot's route table keeps the type of the first HEARTBEAT a component sends
+    (MAVLink_routing::learn_route sets ``mavtype`` only while it is 0), so one component has one
+    type: choose the one the autopilot's configuration looks for. ``autopilot``
+    MAV_AUTOPILOT_INVALID (8), ``base_mode`` 0, ``system_status`` MAV_STATE_ACTIVE, 1 Hz by default.
 CAMERA_INFORMATION (259)
     ``flags`` CAMERA_CAP_FLAGS_HAS_TRACKING_POINT (512) | HAS_TRACKING_RECTANGLE (1024) |
     HAS_TRACKING_GEO_STATUS (2048) (+ CAPTURE_VIDEO (1) / HAS_VIDEO_STREAM (256) when configured),
@@ -71,7 +78,8 @@ log = logging.getLogger(__name__)
 __all__ = [
     "GeoFix", "TargetReport", "TrackEntry", "CameraIdentity", "ReportRates", "MessageSchedule",
     "CameraReporter", "decode_track_list", "pack", "TRACK_LIST_MSG_ID", "TRACK_LIST_NAME",
-    "TRACK_FIELDS", "TRACKS_PER_MESSAGE", "FLAG_SELECTED", "TRACKING_STATES",
+    "TRACK_FIELDS", "TRACKS_PER_MESSAGE", "FLAG_SELECTED", "TRACKING_STATES", "BUILDERS", "REQUESTABLE",
+    "HEARTBEAT_TYPES",
 ]
 
 NAN = float("nan")
@@ -95,6 +103,9 @@ ACTIVE = mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE
 COASTING = mavlink.CAMERA_TRACKING_STATUS_FLAGS_COASTING
 IDLE = mavlink.CAMERA_TRACKING_STATUS_FLAGS_IDLE
 ERROR = mavlink.CAMERA_TRACKING_STATUS_FLAGS_ERROR
+
+#: CameraIdentity.heartbeat_type -> HEARTBEAT.type (module docstring: which one ArduPilot looks for)
+HEARTBEAT_TYPES = {"camera": mavlink.MAV_TYPE_CAMERA, "onboard_controller": mavlink.MAV_TYPE_ONBOARD_CONTROLLER}
 
 #: TargetReport.state -> CAMERA_TRACKING_STATUS_FLAGS value
 TRACKING_STATES = {"idle": IDLE, "tracking": ACTIVE, "coasting": ACTIVE | COASTING, "error": ERROR}
@@ -204,6 +215,7 @@ class CameraIdentity:
     capture_video        bool    adds CAMERA_CAP_FLAGS_CAPTURE_VIDEO
     video_stream         bool    adds CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
     cam_definition_uri   str     ≤ 140 bytes, '' = none
+    heartbeat_type       str     'camera' | 'onboard_controller' (HEARTBEAT_TYPES; module docstring)
     """
 
     sysid: int = 1
@@ -217,8 +229,11 @@ class CameraIdentity:
     capture_video: bool = False
     video_stream: bool = False
     cam_definition_uri: str = ""
+    heartbeat_type: str = "camera"
 
     def __post_init__(self) -> None:
+        if self.heartbeat_type not in HEARTBEAT_TYPES:
+            raise ValueError(f"CameraIdentity.heartbeat_type: {self.heartbeat_type!r} is not one of {', '.join(HEARTBEAT_TYPES)}")
         if not 1 <= int(self.sysid) <= 255:
             raise ValueError(f"CameraIdentity.sysid must be 1..255, got {self.sysid}")
         if not 1 <= int(self.compid) <= 255:
@@ -376,7 +391,7 @@ class CameraReporter:
     # -- identity ---------------------------------------------------------------------------------
     def heartbeat(self, system_status: int = mavlink.MAV_STATE_ACTIVE):
         return self.mav.heartbeat_encode(
-            mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, system_status,
+            HEARTBEAT_TYPES[self.identity.heartbeat_type], mavlink.MAV_AUTOPILOT_INVALID, 0, 0, system_status,
         )
 
     def camera_information(self, time_boot_ms: int = 0):
@@ -473,23 +488,45 @@ class CameraReporter:
         time_usec: int = 0,
         time_boot_ms: int = 0,
     ) -> list:
-        """Build the messages a :meth:`MessageSchedule.due` list asks for (unknown ids are logged, skipped)."""
+        """Build the messages a :meth:`MessageSchedule.due` list asks for (unknown ids are logged, skipped).
+
+        One entry of :data:`BUILDERS` per message: adding a message the camera serves is one entry
+        (it then becomes requestable, :data:`REQUESTABLE`)."""
         out = []
         size = report.image_size if report is not None else self.identity.resolution
+        ctx = _Context(report, tracks, size, frame, time_usec, time_boot_ms)
         for mid in msg_ids:
-            if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-                out.append(self.heartbeat())
-            elif mid == mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION:
-                out.append(self.camera_information(time_boot_ms))
-            elif mid == mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_IMAGE_STATUS:
-                out.append(self.image_status(report))
-            elif mid == mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS:
-                out.append(self.geo_status(report))
-            elif mid == TRACK_LIST_MSG_ID:
-                out.extend(self.track_list(tracks, size, frame, time_usec))
-            else:
+            build = BUILDERS.get(mid)
+            if build is None:
                 log.debug("CameraReporter: no builder for message %d", mid)
+                continue
+            built = build(self, ctx)
+            out.extend(built if isinstance(built, list) else [built])
         return out
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What the builders of one tick may use."""
+
+    report: TargetReport | None
+    tracks: Sequence[TrackEntry]
+    image_size: tuple[int, int]
+    frame: int
+    time_usec: int
+    time_boot_ms: int
+
+
+#: message id -> builder(reporter, context) -> message or list of messages
+BUILDERS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: lambda r, c: r.heartbeat(),
+    mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION: lambda r, c: r.camera_information(c.time_boot_ms),
+    mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_IMAGE_STATUS: lambda r, c: r.image_status(c.report),
+    mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS: lambda r, c: r.geo_status(c.report),
+    TRACK_LIST_MSG_ID: lambda r, c: r.track_list(c.tracks, c.image_size, c.frame, c.time_usec),
+}
+#: message ids MAV_CMD_REQUEST_MESSAGE may ask for: every message with a builder but HEARTBEAT
+REQUESTABLE = tuple(mid for mid in BUILDERS if mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT)
 
 
 def pack(msg, mav=None) -> bytes:

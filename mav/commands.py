@@ -1,43 +1,80 @@
 """The companion's command handler: COMMAND_LONG / COMMAND_INT in, COMMAND_ACK and app events out.
 
-Rules, in the order they are applied to each command message (``handle(msg, now)``):
+Identity and permissions (who may do what)
+------------------------------------------
+Two routes reach the camera, and both work with the defaults:
 
-1. Only COMMAND_LONG and COMMAND_INT are looked at; every one counts in ``received``.
-2. ``require_signed`` and the packet is not signed → dropped, ``unsigned_dropped``, no ACK.
+* a ground station addresses the camera directly (QGroundControl, MAVProxy and Mission Planner
+  use sysid 255; MAVSDK's default ground-station id is 245);
+* the autopilot forwards: ArduPilot's camera backend (AP_Camera_MAVLinkCamV2::find_camera)
+  finds the camera by its HEARTBEAT and sends REQUEST_MESSAGE(CAMERA_INFORMATION) from the
+  autopilot itself, 1/1; AP_Camera_Tracking::set_tracking forwards a ground station's
+  TRACK_POINT / TRACK_RECTANGLE / STOP_TRACKING, again from 1/1.
+
+So commands fall in two classes:
+
+* **read-only** — MAV_CMD_REQUEST_MESSAGE for a message the camera serves,
+  MAV_CMD_REQUEST_CAMERA_INFORMATION (the older form), MAV_CMD_GET_MESSAGE_INTERVAL: answered for
+  any sender (discovery must not depend on a sender list);
+* **control** — tracking, STOP, select-by-id, MAV_CMD_SET_MESSAGE_INTERVAL: obeyed from the own
+  system's autopilot (``CommandConfig.autopilot``, default 1/1) and from ``allowed_senders``
+  (default sysid 255 and 245, any component); anyone else gets DENIED (SENDER_NOT_ALLOWED).
+
+ArduPilot answers a forwarded track command UNSUPPORTED until its camera backend holds the
+camera's CAMERA_INFORMATION (the capability flags); MAVProxy's camtrack onboard controller
+(mavproxy_camtrack/onboard_controller.py, CameraTrackController._mavlink_task) therefore pushes
+it unasked at start. ``handle`` does the same: the first HEARTBEAT from the autopilot (and the first
+after ``autopilot_lost_s`` of silence: a reboot) queues one CAMERA_INFORMATION in the schedule.
+
+Rules, in the order they are applied to each message (``handle(msg, now)``):
+
+0. A HEARTBEAT from ``autopilot`` may queue CAMERA_INFORMATION (above); nothing else but
+   COMMAND_LONG / COMMAND_INT is looked at. Every command counts in ``received``.
+1. ``require_signed`` and the packet is not signed → dropped, ``unsigned_dropped``, no ACK.
    (With :class:`mav.signing.Signing` on the link, unsigned / wrongly signed / replayed packets
    never get this far: pymavlink turns them into BAD_DATA. This check is the fail-closed second
    line, e.g. for a link reopened before signing was re-applied.)
-3. Addressed to another system or component (target not ours and not 0) → ignored, no ACK,
+2. Addressed to another system or component (target not ours and not 0) → ignored, no ACK,
    ``ignored_other_target``. Our own packets echoed back are ignored the same way.
-4. Broadcast (target_system 0 or target_component 0) of a command we do not handle → ignored,
-   no ACK, ``ignored_broadcast``. Broadcasts of commands we handle are answered like direct ones.
-5. Rate limit, a token bucket on the run's clock: beyond ``drop_factor × rate_limit_hz`` the
+3. Broadcast (target_system 0 or target_component 0) of a command we do not handle, or of a
+   request for a message we do not serve (REQUEST_MESSAGE / GET / SET_MESSAGE_INTERVAL of another
+   component's message, a camera id that is not ours) → ignored, no ACK, ``ignored_broadcast``:
+   it was meant for someone else.
+4. Rate limit, a token bucket on the run's clock: beyond ``drop_factor × rate_limit_hz`` the
    command is dropped silently (``dropped``); beyond ``rate_limit_hz`` it is answered
-   TEMPORARILY_REJECTED (``rate_limited``). Each allowed sender (sysid, compid) has its own
-   buckets; every sender that is not allowed shares one, so a flood from anyone in radio range
-   never rate-limits the operator's commands (a STOP included).
-6. Sender not in ``allowed_senders`` → DENIED (reason SENDER_NOT_ALLOWED).
-7. Unknown command id → UNSUPPORTED.
-8. Parameters NaN / ±inf / out of range → DENIED (reason PARAM_NOT_FINITE / PARAM_OUT_OF_RANGE).
-9. The command is carried out:
+   TEMPORARILY_REJECTED (``rate_limited``). Each trusted sender (the autopilot, an allowed
+   sender) has its own buckets; every other sender shares one, so a flood from anyone in radio
+   range never rate-limits the operator's commands (a STOP included).
+5. Unknown command id → UNSUPPORTED.
+6. A control command from a sender that is not trusted → DENIED (SENDER_NOT_ALLOWED).
+7. Parameters NaN / ±inf / out of range → DENIED (reason PARAM_NOT_FINITE / PARAM_OUT_OF_RANGE).
+8. The command is carried out:
 
-   ============================  =======================================  ========================
-   command                       params                                   ACK / event
-   ============================  =======================================  ========================
-   MAV_CMD_CAMERA_TRACK_POINT    1 x, 2 y, 3 radius (0..1), 4 camera id   deferred, Select('point')
-   MAV_CMD_CAMERA_TRACK_RECT.    1,2 top-left x,y; 3,4 bottom-right x,y   deferred, Select('rect')
-                                 (0..1, corners sorted, area > 0), 5 cam
-   MAV_CMD_CAMERA_STOP_TRACKING  1 camera id                              ACCEPTED, Stop
-   MAV_CMD_USER_1 (31010)        1 track id (integer ≥ 1): this           deferred, Select('id')
-                                 project's select-by-id
-   MAV_CMD_REQUEST_MESSAGE       1 msg id (CAMERA_INFORMATION 259, 275,   ACCEPTED, RequestMessage;
-                                 276)                                     queued in the schedule
-   MAV_CMD_SET_MESSAGE_INTERVAL  1 msg id (275, 276, 350), 2 interval    ACCEPTED, SetInterval;
-                                 µs (>0, 0 default, -1 disable)           applied to the schedule
-   ============================  =======================================  ========================
+   ===============================  ======================================  ==========================
+   command                          params                                  ACK / event
+   ===============================  ======================================  ==========================
+   MAV_CMD_CAMERA_TRACK_POINT       1 x, 2 y, 3 radius (0..1), 4 camera id  deferred, Select('point')
+   MAV_CMD_CAMERA_TRACK_RECTANGLE   1,2 top-left x,y; 3,4 bottom-right x,y  deferred, Select('rect')
+                                    (0..1, corners sorted, area > 0), 5 cam
+   MAV_CMD_CAMERA_STOP_TRACKING     1 camera id                             ACCEPTED, Stop
+   MAV_CMD_USER_1 (31010)           1 track id (integer ≥ 1): this          deferred, Select('id')
+                                    project's select-by-id
+   MAV_CMD_REQUEST_MESSAGE          1 msg id (``requestable``: 259, 275,    ACCEPTED, RequestMessage;
+                                    276, 350 …), 2.. passed on in the event queued in the schedule
+   MAV_CMD_REQUEST_CAMERA_INFO.     1 (0/1)                                 as REQUEST_MESSAGE(259)
+   MAV_CMD_GET_MESSAGE_INTERVAL     1 msg id                                ACCEPTED + MESSAGE_INTERVAL
+   MAV_CMD_SET_MESSAGE_INTERVAL     1 msg id (275, 276, 350), 2 interval    ACCEPTED, SetInterval;
+                                    µs (>0, 0 default, -1 disable)          applied to the schedule
+   ===============================  ======================================  ==========================
 
    "camera id" (target camera): 0 or NaN = all cameras, else it must be our component id; a
    broadcast for another camera is ignored, a direct one DENIED (OTHER_CAMERA).
+
+   SET_MESSAGE_INTERVAL: an interval > 0 is clamped to ``[min_interval_s, max_interval_s]``
+   (50 ms – 60 s; logged) — QGroundControl (VehicleCameraControl) asks for 275 at 500000 µs after a
+   track command and sends −1 after STOP. GET_MESSAGE_INTERVAL answers MESSAGE_INTERVAL with the
+   interval in µs, −1 when the stream is off, 0 when the message is not streamed (the spec's
+   "not available"), sent from the camera's ids like every other message.
 
 Selections and the app (the event / ACK design)
 -----------------------------------------------
@@ -67,17 +104,18 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from itertools import count
 
 from mav._pymavlink import mavlink
-from mav.camera_protocol import TRACK_LIST_MSG_ID, MessageSchedule
+from mav.camera_protocol import REQUESTABLE, TRACK_LIST_MSG_ID, MessageSchedule
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "Reason", "Resolution", "Select", "Stop", "RequestMessage", "SetInterval", "Event",
-    "CommandConfig", "TokenBucket", "CommandHandler", "SUPPORTED_COMMANDS", "ACK_RESULTS", "COUNTERS",
+    "CommandConfig", "TokenBucket", "CommandHandler", "SUPPORTED_COMMANDS", "READ_ONLY_COMMANDS",
+    "GROUND_STATION_SENDERS", "ACK_RESULTS", "COUNTERS",
 ]
 
 NAN = float("nan")
@@ -93,7 +131,7 @@ ACK_RESULTS = frozenset({ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FA
 #: counter names in ``CommandHandler.counters`` / ``summary()``
 COUNTERS = (
     "received", "accepted", "denied", "failed", "unsupported", "rate_limited", "dropped",
-    "ignored_other_target", "ignored_broadcast", "unsigned_dropped",
+    "ignored_other_target", "ignored_broadcast", "unsigned_dropped", "camera_information_pushed",
 )
 
 
@@ -149,10 +187,12 @@ class Stop:
 
 @dataclass(frozen=True)
 class RequestMessage:
-    """MAV_CMD_REQUEST_MESSAGE: one ``msg_id`` is wanted (already queued in the schedule)."""
+    """MAV_CMD_REQUEST_MESSAGE: one ``msg_id`` is wanted (already queued in the schedule);
+    ``params`` are the command's param2..param7 (e.g. a stream id), for the message's builder."""
 
     msg_id: int
     sender: tuple[int, int] = (0, 0)
+    params: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -166,15 +206,23 @@ class SetInterval:
 
 Event = Select | Stop | RequestMessage | SetInterval
 
+#: commands anyone may send (they change nothing); every other supported command is a control command
+READ_ONLY_COMMANDS = frozenset({
+    mavlink.MAV_CMD_REQUEST_MESSAGE,
+    mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION,
+    mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
+})
 #: command ids this handler answers
-SUPPORTED_COMMANDS = frozenset({
+SUPPORTED_COMMANDS = READ_ONLY_COMMANDS | frozenset({
     mavlink.MAV_CMD_CAMERA_TRACK_POINT,
     mavlink.MAV_CMD_CAMERA_TRACK_RECTANGLE,
     mavlink.MAV_CMD_CAMERA_STOP_TRACKING,
     mavlink.MAV_CMD_USER_1,
-    mavlink.MAV_CMD_REQUEST_MESSAGE,
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
 })
+
+#: the common ground stations' system ids: QGroundControl, MAVProxy and Mission Planner 255, MAVSDK 245
+GROUND_STATION_SENDERS: tuple[tuple[int, None], ...] = ((255, None), (245, None))
 
 
 @dataclass(frozen=True)
@@ -182,9 +230,14 @@ class CommandConfig:
     """Command handler settings.
 
     sysid, compid        int    our ids; commands for other targets are ignored
-    allowed_senders      tuple  (sysid, compid | None) pairs allowed to command us; None = any
-                                component of that system. ``None`` instead of a tuple allows all.
-                                Default: system 255 (a GCS), any component.
+    autopilot            tuple  (sysid, compid) of the own system's autopilot: trusted like an
+                                allowed sender (ArduPilot forwards tracking from 1/1), and its first
+                                HEARTBEAT pushes CAMERA_INFORMATION. None = no autopilot.
+    allowed_senders      tuple  (sysid, compid | None) pairs allowed to send control commands;
+                                None = any component of that system. ``None`` instead of a tuple
+                                allows all. Default GROUND_STATION_SENDERS: 255 (QGroundControl,
+                                MAVProxy, Mission Planner) and 245 (MAVSDK), any component.
+                                Read-only requests are answered for anyone.
     rate_limit_hz        float  commands/s answered normally (token bucket); more → TEMPORARILY_REJECTED
     rate_burst           float  bucket depth (commands accepted back to back before limiting)
     drop_factor          float  beyond drop_factor × rate_limit_hz commands are dropped unanswered
@@ -193,27 +246,31 @@ class CommandConfig:
     requestable          tuple  message ids MAV_CMD_REQUEST_MESSAGE may ask for
     interval_settable    tuple  message ids MAV_CMD_SET_MESSAGE_INTERVAL may change (not HEARTBEAT:
                                 the heartbeat protocol fixes it at 1 Hz)
+    min_interval_s       float  SET_MESSAGE_INTERVAL intervals > 0 are clamped to
+    max_interval_s       float  [min_interval_s, max_interval_s] (50 ms – 60 s)
+    autopilot_lost_s     float  an autopilot silent this long is "first heard" again (reboot):
+                                CAMERA_INFORMATION is pushed once more
     max_track_id         int    largest id MAV_CMD_USER_1 accepts (float32 param: exact to 2**24)
     """
 
     sysid: int = 1
     compid: int = mavlink.MAV_COMP_ID_CAMERA
-    allowed_senders: tuple[tuple[int, int | None], ...] | None = ((255, None),)
+    autopilot: tuple[int, int] | None = (1, mavlink.MAV_COMP_ID_AUTOPILOT1)
+    allowed_senders: tuple[tuple[int, int | None], ...] | None = GROUND_STATION_SENDERS
     rate_limit_hz: float = 50.0
     rate_burst: float = 10.0
     drop_factor: float = 10.0
     require_signed: bool = False
     resolve_timeout_s: float = 1.0
-    requestable: tuple[int, ...] = (
-        mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION,
-        mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_IMAGE_STATUS,
-        mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS,
-    )
+    requestable: tuple[int, ...] = REQUESTABLE
     interval_settable: tuple[int, ...] = (
         mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_IMAGE_STATUS,
         mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS,
         TRACK_LIST_MSG_ID,
     )
+    min_interval_s: float = 0.05
+    max_interval_s: float = 60.0
+    autopilot_lost_s: float = 5.0
     max_track_id: int = 2**24
 
     def __post_init__(self) -> None:
@@ -229,12 +286,18 @@ class CommandConfig:
                 )
                 if not ok:
                     raise ValueError(f"CommandConfig.allowed_senders: {pair!r} is not a (sysid 1..255, compid 0..255 | None) pair")
-        for name in ("rate_limit_hz", "rate_burst", "resolve_timeout_s"):
+        if self.autopilot is not None and not (
+                isinstance(self.autopilot, tuple) and len(self.autopilot) == 2
+                and all(isinstance(v, int) and 1 <= v <= 255 for v in self.autopilot)):
+            raise ValueError(f"CommandConfig.autopilot must be a (sysid 1..255, compid 1..255) pair or None, got {self.autopilot!r}")
+        for name in ("rate_limit_hz", "rate_burst", "resolve_timeout_s", "min_interval_s", "max_interval_s", "autopilot_lost_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"CommandConfig.{name} must be a finite number > 0, got {v!r}")
         if not (isinstance(self.drop_factor, (int, float)) and math.isfinite(self.drop_factor) and self.drop_factor >= 1):
             raise ValueError(f"CommandConfig.drop_factor must be a finite number >= 1, got {self.drop_factor!r}")
+        if self.min_interval_s > self.max_interval_s:
+            raise ValueError(f"CommandConfig.min_interval_s ({self.min_interval_s}) exceeds max_interval_s ({self.max_interval_s})")
         if not (isinstance(self.max_track_id, int) and 1 <= self.max_track_id <= 2**24):
             raise ValueError(f"CommandConfig.max_track_id must be 1..2**24, got {self.max_track_id!r}")
 
@@ -280,6 +343,7 @@ class _Outcome:
     result: int | None                     # None = deferred (a Select waiting for resolve)
     reason: Reason = Reason.NONE
     event: Event | None = None
+    reply: list = field(default_factory=list)   # messages sent after the ACK (MESSAGE_INTERVAL)
 
 
 def _finite(name: str, v: float) -> float:
@@ -331,24 +395,32 @@ class CommandHandler:
         self._events: list[Event] = []
         self._pending: dict[int, _Pending] = {}
         self._tokens = count(1)
+        self._autopilot_heard: float | None = None
         self._dispatch = {
             mavlink.MAV_CMD_CAMERA_TRACK_POINT: self._track_point,
             mavlink.MAV_CMD_CAMERA_TRACK_RECTANGLE: self._track_rectangle,
             mavlink.MAV_CMD_CAMERA_STOP_TRACKING: self._stop_tracking,
             mavlink.MAV_CMD_USER_1: self._select_id,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+            mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION: self._request_camera_information,
+            mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
         }
+        assert set(self._dispatch) == SUPPORTED_COMMANDS
 
     # -- public interface -------------------------------------------------------------------------
     def handle(self, msg, now: float) -> list:
         """Process one received message at run time ``now`` (s); returns the messages to send."""
         mtype = msg.get_type()
+        c = self.config
+        src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        if mtype == "HEARTBEAT":
+            if src == c.autopilot:
+                self._heard_autopilot(now)
+            return []
         if mtype not in ("COMMAND_LONG", "COMMAND_INT"):
             return []
-        c = self.config
         self.counters["received"] += 1
-        src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
         if c.require_signed and not msg.get_signed():
             self.counters["unsigned_dropped"] += 1
             log.debug("command %s from %d/%d dropped: not signed", msg.command, *src)
@@ -359,10 +431,12 @@ class CommandHandler:
             return []
         cmd = int(msg.command)
         broadcast = ts == 0 or tc == mavlink.MAV_COMP_ID_ALL
-        if broadcast and cmd not in self._dispatch:
+        params = [msg.param1, msg.param2, msg.param3, msg.param4]
+        params += [msg.param5, msg.param6, msg.param7] if mtype == "COMMAND_LONG" else [msg.x, msg.y, msg.z]
+        if broadcast and (cmd not in self._dispatch or not self._broadcast_is_ours(cmd, params)):
             self.counters["ignored_broadcast"] += 1
             return []
-        allowed = c.allowed_senders is None or any(s == src[0] and (k is None or k == src[1]) for s, k in c.allowed_senders)
+        allowed = self.trusted(src)
         bucket, drop_bucket = self._buckets_for(src if allowed else None)
         if not drop_bucket.take(now):
             self.counters["dropped"] += 1
@@ -373,17 +447,16 @@ class CommandHandler:
         if not bucket.take(now):
             self.counters["rate_limited"] += 1
             return [self._ack(cmd, TEMPORARILY_REJECTED, src, Reason.RATE_LIMITED)]
-        if not allowed:
-            self.counters["denied"] += 1
-            log.info("command %d from %d/%d denied: sender not allowed", cmd, *src)
-            return [self._ack(cmd, DENIED, src, Reason.SENDER_NOT_ALLOWED)]
         handler = self._dispatch.get(cmd)
         if handler is None:
             self.counters["unsupported"] += 1
             log.debug("command %d from %d/%d unsupported", cmd, *src)
             return [self._ack(cmd, UNSUPPORTED, src)]
-        params = [msg.param1, msg.param2, msg.param3, msg.param4]
-        params += [msg.param5, msg.param6, msg.param7] if mtype == "COMMAND_LONG" else [msg.x, msg.y, msg.z]
+        if not allowed and cmd not in READ_ONLY_COMMANDS:
+            self.counters["denied"] += 1
+            log.info("command %d from %d/%d denied: sender not allowed (allowed: the autopilot %s and %s)", cmd, *src,
+                     c.autopilot, "anyone" if c.allowed_senders is None else list(c.allowed_senders))
+            return [self._ack(cmd, DENIED, src, Reason.SENDER_NOT_ALLOWED)]
         try:
             outcome = handler(params, src, broadcast)
         except _Ignore:
@@ -397,7 +470,31 @@ class CommandHandler:
             return self._select(outcome.event, now)
         if outcome.event is not None:
             self._events.append(outcome.event)
-        return [self._count_ack(cmd, outcome.result, src, outcome.reason)]
+        return [self._count_ack(cmd, outcome.result, src, outcome.reason)] + outcome.reply
+
+    def trusted(self, src: tuple[int, int]) -> bool:
+        """May ``src`` (sysid, compid) send control commands: the own autopilot or an allowed sender."""
+        c = self.config
+        if src == c.autopilot or c.allowed_senders is None:
+            return True
+        return any(s == src[0] and (k is None or k == src[1]) for s, k in c.allowed_senders)
+
+    def _heard_autopilot(self, now: float) -> None:
+        """Push CAMERA_INFORMATION when the autopilot is first heard, or heard again after a silence."""
+        last, self._autopilot_heard = self._autopilot_heard, now
+        if last is not None and 0.0 <= now - last <= self.config.autopilot_lost_s:
+            return
+        self.schedule.request(mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION)
+        self.counters["camera_information_pushed"] += 1
+        log.info("autopilot %d/%d %s: sending it CAMERA_INFORMATION", *self.config.autopilot,
+                 "heard" if last is None else f"heard again after {now - last:.1f} s")
+
+    def _broadcast_is_ours(self, cmd: int, p: list) -> bool:
+        """A broadcast request is ours only for a message this camera serves."""
+        if cmd in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL):
+            wanted = self.config.requestable if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE else self.schedule.streamable
+            return math.isfinite(p[0]) and int(p[0]) == p[0] and int(p[0]) in wanted
+        return True
 
     _MAX_BUCKETS = 256    # allowed_senders=None (anyone): beyond this many senders they share one
 
@@ -515,15 +612,36 @@ class CommandHandler:
         if mid not in self.config.requestable:
             raise _Deny(Reason.MESSAGE_NOT_SUPPORTED, f"message {mid} cannot be requested (only {self.config.requestable})")
         self.schedule.request(mid)
-        return _Outcome(ACCEPTED, event=RequestMessage(mid, sender=src))
+        return _Outcome(ACCEPTED, event=RequestMessage(mid, sender=src, params=tuple(float(v) for v in p[1:])))
+
+    def _request_camera_information(self, p, src, broadcast) -> _Outcome:
+        """MAV_CMD_REQUEST_CAMERA_INFORMATION (521), the form before REQUEST_MESSAGE: param1 1 = send it."""
+        if _finite("capabilities", p[0]) == 0:
+            return _Outcome(ACCEPTED)
+        return self._request_message([float(mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION), 0, 0, 0, 0, 0, 0], src, broadcast)
+
+    def _get_message_interval(self, p, src, broadcast) -> _Outcome:
+        mid = _integer("message_id", p[0], 0, 2**16 - 1)     # MESSAGE_INTERVAL.message_id is a uint16
+        if mid in self.schedule.streamable:
+            iv = self.schedule.interval(mid)
+            us = MessageSchedule.DISABLE_US if iv is None else int(round(iv * 1e6))
+        else:
+            us = 0                                   # MESSAGE_INTERVAL: 0 = not available
+        return _Outcome(ACCEPTED, reply=[self.mav.message_interval_encode(mid, us)])
 
     def _set_message_interval(self, p, src, broadcast) -> _Outcome:
+        c = self.config
         mid = _integer("message_id", p[0], 0, 2**24 - 1)
         interval = _finite("interval_us", p[1])
-        if interval < MessageSchedule.DISABLE_US:
-            raise _Deny(Reason.PARAM_OUT_OF_RANGE, f"interval {interval} µs is below -1")
-        if mid not in self.config.interval_settable or mid not in self.schedule.streamable:
-            raise _Deny(Reason.MESSAGE_NOT_SUPPORTED, f"the interval of message {mid} cannot be set (only {self.config.interval_settable})")
+        if interval < MessageSchedule.DISABLE_US or -1 < interval < 0:
+            raise _Deny(Reason.PARAM_OUT_OF_RANGE, f"interval {interval} µs is not -1, 0 or > 0")
+        if mid not in c.interval_settable or mid not in self.schedule.streamable:
+            raise _Deny(Reason.MESSAGE_NOT_SUPPORTED, f"the interval of message {mid} cannot be set (only {c.interval_settable})")
+        if interval > 0:
+            bounded = min(c.max_interval_s * 1e6, max(c.min_interval_s * 1e6, interval))
+            if bounded != interval:
+                log.info("message %d: interval %.0f µs from %d/%d clamped to %.0f µs", mid, interval, *src, bounded)
+            interval = bounded
         if not self.schedule.set_interval(mid, interval):
             raise _Deny(Reason.PARAM_OUT_OF_RANGE, f"interval {interval} µs refused for message {mid}")
         return _Outcome(ACCEPTED, event=SetInterval(mid, interval, sender=src))

@@ -94,7 +94,20 @@ CASES = [
     ("broadcast component", lambda: cmd_long(STOP, target=(1, 0)), ACC, Reason.NONE),
     ("broadcast all", lambda: cmd_long(REQ, 259, target=(0, 0)), ACC, Reason.NONE),
     ("sender not allowed", lambda: cmd_long(POINT, 0.5, 0.5, 0.05, src=(254, 190)), DEN, Reason.SENDER_NOT_ALLOWED),
-    ("sender not allowed, unknown cmd", lambda: cmd_long(99, src=(254, 190)), DEN, Reason.SENDER_NOT_ALLOWED),
+    ("sender not allowed, unknown cmd", lambda: cmd_long(99, src=(254, 190)), UNS, Reason.NONE),
+    ("sender not allowed, stop", lambda: cmd_long(STOP, src=(254, 190)), DEN, Reason.SENDER_NOT_ALLOWED),
+    ("sender not allowed, interval", lambda: cmd_long(INTERVAL, 275, 50_000, src=(254, 190)), DEN, Reason.SENDER_NOT_ALLOWED),
+    ("anyone may request 259", lambda: cmd_long(REQ, 259, src=(254, 190)), ACC, Reason.NONE),
+    ("anyone: legacy REQUEST_CAMERA_INFORMATION", lambda: cmd_long(521, 1, src=(254, 190)), ACC, Reason.NONE),
+    ("MAVSDK 245 may select", lambda: cmd_long(POINT, 0.5, 0.5, 0.05, src=(245, 190)), ACC, Reason.NONE),
+    ("own autopilot 1/1 may forward a point", lambda: cmd_long(POINT, 0.5, 0.5, 0.0, src=(1, 1)), ACC, Reason.NONE),
+    ("own autopilot 1/1 may stop", lambda: cmd_long(STOP, 0, src=(1, 1)), ACC, Reason.NONE),
+    ("another component of our system may not", lambda: cmd_long(STOP, src=(1, 154)), DEN, Reason.SENDER_NOT_ALLOWED),
+    ("request track list", lambda: cmd_long(REQ, 350), ACC, Reason.NONE),
+    ("broadcast request of a message we do not serve", lambda: cmd_long(REQ, 30, target=(0, 0)), None, None),
+    ("broadcast request of another camera's message", lambda: cmd_long(REQ, 269, target=(1, 0)), None, None),
+    ("broadcast interval of a message we do not send", lambda: cmd_long(INTERVAL, 33, 100_000, target=(0, 0)), None, None),
+    ("broadcast GET interval of a message we do not send", lambda: cmd_long(510, 33, target=(0, 0)), None, None),
     ("sender not allowed, broadcast unknown", lambda: cmd_long(99, src=(254, 190), target=(0, 0)), None, None),
     ("our own echo", lambda: cmd_long(STOP, src=(1, 100)), None, None),
     ("COMMAND_INT point", lambda: cmd_int(POINT, 0.25, 0.75, 0.1), ACC, Reason.NONE),
@@ -128,7 +141,7 @@ def test_counters_after_the_table():
     assert s["received"] == len(CASES)
     assert s["accepted"] == n_ack[ACC] and s["denied"] == n_ack[DEN] and s["unsupported"] == n_ack[UNS]
     assert s["ignored_other_target"] == 4          # other system, other component, own echo, COMMAND_INT other target
-    assert s["ignored_broadcast"] == 3             # unknown broadcast ×2, other camera broadcast
+    assert s["ignored_broadcast"] == 7             # unknown broadcast ×2, other camera broadcast, 4 requests not ours
     assert s["rate_limited"] == s["dropped"] == s["unsigned_dropped"] == 0
 
 
@@ -224,9 +237,10 @@ def test_stop_request_interval_events_and_schedule():
     ack_of(h.handle(cmd_long(INTERVAL, 275, 25_000), 0.0))
     ack_of(h.handle(cmd_long(INTERVAL, 276, -1), 0.0))
     ev = h.events()
-    assert ev == [Stop((255, 190)), RequestMessage(259, (255, 190)), SetInterval(275, 25_000.0, (255, 190)),
+    # 25 ms is below the 50 ms bound: clamped (CommandConfig.min_interval_s)
+    assert ev == [Stop((255, 190)), RequestMessage(259, (255, 190), (0.0,) * 6), SetInterval(275, 50_000.0, (255, 190)),
                   SetInterval(276, -1.0, (255, 190))]
-    assert h.schedule.interval(275) == pytest.approx(0.025) and h.schedule.interval(276) is None
+    assert h.schedule.interval(275) == pytest.approx(0.05) and h.schedule.interval(276) is None
     due = h.schedule.due(0.0)
     assert 259 in due and 275 in due and 276 not in due    # the requested CAMERA_INFORMATION goes out next
 

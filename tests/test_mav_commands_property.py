@@ -56,7 +56,11 @@ def test_random_commands_never_raise_and_ack_within_the_allowed_set(msgs, resolu
         if other or (msg.get_srcSystem(), msg.get_srcComponent()) == OWN:
             assert out == []
             continue
-        assert len(out) <= 1
+        assert len(out) <= (2 if msg.command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL else 1)
+        if len(out) == 2:                                     # GET_MESSAGE_INTERVAL: ACCEPTED, then the answer
+            assert out[0].result == mavlink.MAV_RESULT_ACCEPTED and out[1].get_type() == "MESSAGE_INTERVAL"
+            out[1].pack(h.mav)
+            out = out[:1]
         for a in out:
             assert a.get_type() == "COMMAND_ACK" and a.command == msg.command
             assert a.result in ACK_RESULTS
