@@ -37,7 +37,7 @@ from dmtrack.geometry.geolocate import geolocate_box
 from dmtrack.types import Detections, Track, TrackState
 
 from companion.outputs import json_default
-from companion.follow import GimbalFollowConfig, VehicleFollowConfig, follow_velocity, gimbal_rates
+from companion.follow import FollowSettings, GimbalController, follow_velocity
 from companion.selection import TargetSelection, TargetState
 
 log = logging.getLogger(__name__)
@@ -79,6 +79,9 @@ class AppConfig:
     require_signing  drop unsigned commands
     lost_timeout_s the selection is released after its target has been lost this long
     status_hz      CAMERA_TRACKING_IMAGE_STATUS rate
+    follow_settings  companion.follow.FollowSettings (--config's follow: section); None: defaults
+    safety         mav.follow.SafetyConfig (--config's safety: section); None: defaults, with any
+                   mode allowed for gimbal following and the profile's modes for vehicle following
     """
 
     video: str | None = None
@@ -106,6 +109,8 @@ class AppConfig:
     require_signing: bool = False
     lost_timeout_s: float = 3.0
     status_hz: float = 10.0
+    follow_settings: object = None
+    safety: object = None
 
     def __post_init__(self) -> None:
         if self.follow not in FOLLOW_MODES:
@@ -184,12 +189,25 @@ class Companion:
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
         )
         self.selection = TargetSelection(lost_timeout_s=config.lost_timeout_s)
-        self.follow_encoder = FollowEncoder(FollowConfig(autopilot_sysid=config.autopilot[0],
-                                                         autopilot_compid=config.autopilot[1],
-                                                         beacon_sysid=config.beacon_sysid))
-        # Gimbal following needs an armed vehicle in any mode; vehicle following GUIDED (4) or FOLLOW (23).
-        self.gate = SafetyGate(SafetyConfig(allowed_modes=None if config.follow == "gimbal" else (4, 23),
-                                            require_armed=True, target_lost_timeout_s=1.0))
+        from mav.camera_protocol import OperatorNotices
+        from mav.follow import FollowSession
+
+        fs = config.follow_settings or FollowSettings()
+        self.follow_settings = fs
+        self.follow_encoder = FollowEncoder(FollowConfig(
+            sysid=config.sysid, compid=config.compid, autopilot_sysid=config.autopilot[0],
+            autopilot_compid=config.autopilot[1], beacon_sysid=config.beacon_sysid,
+            max_gimbal_rate_rad_s=math.radians(fs.gimbal.max_rate_deg_s), max_speed_xy_m_s=fs.vehicle.max_speed,
+            max_speed_z_m_s=fs.max_speed_z_m_s, stream_hz=fs.stream_hz))
+        self.follower = FollowSession(self.follow_encoder, self._send_follow, self._statustext)
+        self.gimbal_controller = GimbalController(fs.gimbal)
+        self.notices = OperatorNotices(self._statustext)
+        # Gimbal following needs an armed vehicle in any mode; vehicle following one of the profile's modes.
+        safety = config.safety or SafetyConfig()
+        if config.follow == "gimbal" and safety.allowed_modes == "profile":
+            safety = replace(safety, allowed_modes=None)
+        self.gate = SafetyGate(safety)
+        self._follow_suspended = False   # a ground station took the gimbal: until the next selection
         self.stats = RunStats()
         self._tracks: list[Track] = []
         self._lost: list[Track] = []
@@ -200,6 +218,7 @@ class Companion:
         self._last_geo: tuple[float, np.ndarray] | None = None
         self._target_vel = np.full(3, np.nan)
         self._pending_msg = None
+        self._now = 0.0
         self._last_timesync = -math.inf
         self._tlog = None
         self._tracks_out = None
@@ -307,6 +326,8 @@ class Companion:
                     first_frame_time = frame.time
                 self.process(frame, now=frame.time if self.config.replay else time.time(), arrived=arrived)
         finally:
+            self._now = self._clock_now()
+            self.follower.stop("shutdown", self._now, self._vehicle_hb, self._boot_ms(self._now))
             self.stats.wall_s = time.perf_counter() - started
             summary = self.summary()
             self._close_outputs(summary)
@@ -320,11 +341,13 @@ class Companion:
                     return frame
                 self._pump(time.time())  # keep MAVLink served while the camera is silent
                 self._send_due(time.time())
+                self.follower.tick(time.time(), self._vehicle_hb, self._boot_ms(time.time()))
         return self.source.read()
 
     def process(self, frame, now: float, arrived: float | None = None) -> list[Track]:
         """One frame through the whole pipeline (module docstring, steps 1-7)."""
         arrived = time.perf_counter() if arrived is None else arrived
+        self._now = now
         self._pump(now)                                                          # 1
         if (frame.width, frame.height) == self._image_size:
             self._update_latency(frame)
@@ -378,6 +401,14 @@ class Companion:
             return
         self.store.handle(msg)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.config.follow != "off":
+            from mav.follow import gimbal_takeover
+
+            who = gimbal_takeover(msg, (self.config.sysid, self.config.compid), tuple(self.config.autopilot))
+            if who is not None and (self.follower.gimbal_started or self.follower.vehicle_started):
+                self._follow_suspended = True    # until the operator selects again
+                self.follower.stop(f"gimbal taken by {who}", now, self._vehicle_hb, self._boot_ms(now), gimbal_taken=True)
+                self.gimbal_controller.reset()
         if mtype == "HEARTBEAT" and src == tuple(self.config.autopilot):
             from mav.follow import VehicleHeartbeat
 
@@ -394,6 +425,8 @@ class Companion:
 
         if isinstance(event, Stop):
             self.selection.release("stopped by the operator")
+            self.follower.stop("stopped by the operator", now, self._vehicle_hb, self._boot_ms(now))
+            self.gimbal_controller.reset()
             self.stats.selection_events.append({"time": now, "frame": self._frame_index, "event": "stop"})
 
     def _resolve(self, select):
@@ -414,6 +447,7 @@ class Companion:
                                             "selected": chosen})
         if chosen is None:
             return Resolution.NOTHING_THERE, Reason.NOTHING_THERE
+        self._follow_suspended = False
         log.info("frame %d: target %d selected by %s", self._frame_index, chosen, select.kind)
         return Resolution.SELECTED
 
@@ -494,6 +528,20 @@ class Companion:
             self._tlog.write(now, buf)
         self.stats.messages_sent[msg.get_type()] += 1
 
+    def _send_follow(self, msg, as_ids) -> None:
+        """FollowSession's way out: on the link and into companion.tlog at the current run time."""
+        self._send(msg, self._now, as_ids=as_ids)
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._send(self.reporter.statustext(severity, text), self._now)
+
+    def _clock_now(self) -> float:
+        return self._now if self.config.replay else time.time()
+
+    @staticmethod
+    def _boot_ms(now: float) -> int:
+        return int(now * 1000) & 0xFFFFFFFF
+
     def _encoder(self, as_ids):
         if as_ids:
             return self.follow_encoder.beacon_mav
@@ -501,35 +549,46 @@ class Companion:
 
     # -- following --------------------------------------------------------------------------------
     def _follow(self, status, fix, now: float) -> None:
+        """Step 6: the gate decides; FollowSession sends (and stops) what the profile's mode takes."""
         from mav.follow import FollowBeacon, GateInputs, GimbalRateCommand, VelocitySetpoint
 
         if self.config.follow == "off":
             return
+        follower = self.follower
         last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
         link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
         seen = self._last_seen_target if status.state != TargetState.IDLE else None
-        decision = self.gate.check(GateInputs(self.config.follow != "off", link_ok, self._vehicle_hb,
-                                              last_att, seen), now)
+        decision = self.gate.check(GateInputs(not self._follow_suspended, link_ok, self._vehicle_hb, last_att, seen), now)
         self.stats.follow[decision.reason.name] += 1
-        if not decision.allowed:
+        boot_ms = self._boot_ms(now)
+        if not follower.apply(decision, now, self._vehicle_hb, boot_ms):
+            self.gimbal_controller.reset()
             return
         t = status.track
         if self.config.follow == "gimbal":
-            centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
             c = self.camera
-            pitch_rate, yaw_rate = gimbal_rates(centre, c.fx, c.fy, c.cx, c.cy, GimbalFollowConfig())
-            self._send(self.follow_encoder.gimbal(GimbalRateCommand(pitch_rate, yaw_rate)), now)
-        elif fix is not None and self.store.home is not None:
             pose = self.store.pose_at(now - self.latency)
-            lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
-            vel = tuple(float(v) if np.isfinite(v) else math.nan for v in self._target_vel)
-            boot_ms = int(now * 1000) & 0xFFFFFFFF
-            beacon = FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel, time_boot_ms=boot_ms)
-            self._send(self.follow_encoder.follow_target(beacon), now,
-                       as_ids=(self.config.beacon_sysid, self.follow_encoder.config.beacon_compid))
+            stamps = [v for v in (last_att, self.store.gimbal.last_time()) if v is not None]
+            age = now - min(stamps) if stamps else math.inf   # the older of vehicle and gimbal attitude
+            if pose is None or age > self.follow_settings.gimbal.max_pose_age_s:
+                follower.hold(now, boot_ms)             # no motor command from a stale pose
+                self.gimbal_controller.reset()
+                return
+            centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
+            pitch_rate, yaw_rate = self.gimbal_controller.rates(centre, c.fx, c.fy, c.cx, c.cy,
+                                                                pose.camera_rotation(c), now)
+            follower.gimbal(GimbalRateCommand(pitch_rate, yaw_rate), now)
+        elif fix is not None and self.store.home is not None:
+            if decision.output == "beacon":            # the autopilot flies to the beacon itself
+                lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
+                vel = tuple(float(v) if np.isfinite(v) else math.nan for v in self._target_vel)
+                follower.beacon(FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel, time_boot_ms=boot_ms), now)
+                return
+            pose = self.store.pose_at(now - self.latency)
             if pose is not None and pose.position_ned is not None and np.all(np.isfinite(self._target_vel)):
-                v = follow_velocity(fix.position_ned, self._target_vel, self._global_position(pose), VehicleFollowConfig())
-                self._send(self.follow_encoder.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms)), now)
+                v = follow_velocity(fix.position_ned, self._target_vel, self._global_position(pose),
+                                    self.follow_settings.vehicle)
+                follower.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms), now)
 
     # -- outputs ----------------------------------------------------------------------------------
     def _write_outputs(self, frame, status) -> None:

@@ -5,7 +5,10 @@
     dmtrack-companion --demo                                                       (bundled recording)
 
 Every flag can also come from a YAML file (`--config companion.yaml`, keys = flag names with
-underscores, e.g. `status_hz: 10`); flags given on the command line win.
+underscores, e.g. `status_hz: 10`); flags given on the command line win. Nested sections
+(`telemetry:`, `follow:`, `safety:`) follow one scheme, dmtrack.config.section_from_dict:
+`follow:` is either the mode (`follow: gimbal`, as before) or a mapping
+`follow: {mode: gimbal, stream_hz: 10, gimbal: {max_rate_deg_s: 30, ...}, vehicle: {...}}`.
 """
 from __future__ import annotations
 
@@ -112,17 +115,35 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     for key in ("allowed_senders", "autopilot", "gimbal"):
         if key in values and isinstance(values[key], list):
             values[key] = tuple(values[key])
-    if values.get("telemetry") is not None:
-        from mav.telemetry import telemetry_config_from_dict
-
-        try:
-            values["telemetry"] = telemetry_config_from_dict(values["telemetry"], file=args.config)
-        except ConfigError as exc:
-            raise CliError(str(exc)) from None
+    try:
+        _sections(values, data if args.config else {}, args.config)
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
     try:
         return AppConfig(**values)
     except (TypeError, ValueError) as exc:
         raise CliError(str(exc)) from None
+
+
+def _sections(values: dict, data: dict, file) -> None:
+    """The nested ``--config`` sections into their validated dataclasses (ConfigError naming the field)."""
+    from dmtrack.config import section_from_dict
+
+    from companion.follow import FollowSettings
+    from mav.follow import SafetyConfig
+    from mav.telemetry import TelemetryConfig
+
+    if data.get("telemetry") is not None:
+        values["telemetry"] = section_from_dict(TelemetryConfig, data["telemetry"], "telemetry", file)
+    follow = data.get("follow")
+    if isinstance(follow, dict):
+        follow = dict(follow)
+        mode = follow.pop("mode", "off")
+        if values.get("follow") in (None, data.get("follow")):      # --follow on the command line wins
+            values["follow"] = mode
+        values["follow_settings"] = section_from_dict(FollowSettings, follow, "follow", file)
+    if data.get("safety") is not None:
+        values["safety"] = section_from_dict(SafetyConfig, data["safety"], "safety", file)
 
 
 def open_pipeline(cfg: AppConfig):

@@ -159,3 +159,55 @@ def load_tracker_config(path: str | Path | None = None, **overrides: Any) -> Tra
         object.__setattr__(cfg, "frame_rate", float(cfg.frame_rate))
     _validate(cfg, source)
     return cfg
+
+
+def section_from_dict(cls, data, section: str, file=None):
+    """A frozen-dataclass config from one ``--config`` section (a YAML mapping), validated.
+
+    The one scheme for nested sections (``telemetry:``, ``follow:``, ``safety:`` …): keys are
+    the dataclass's fields; a field whose default is itself a dataclass is a nested mapping
+    (``telemetry.time:``, ``follow.gimbal:``); lists become tuples; numbers, booleans and strings
+    are type-checked against the default (a field whose default is None takes any of them or
+    null). Unknown keys, wrong types and values the dataclass refuses raise :class:`ConfigError`
+    naming the file and the dotted field, e.g. ``companion.yaml: follow.gimbal.kp: expected a
+    number, got 'fast'``.
+    """
+    where = f"{file}: " if file else ""
+    data = {} if data is None else data
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}{section}: expected a mapping, got {type(data).__name__}")
+    names = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ConfigError(f"{where}{section}.{unknown[0]}: unknown key (valid: {', '.join(sorted(names))})")
+    defaults = cls()
+    kw: dict[str, Any] = {}
+    for k, v in data.items():
+        key = f"{section}.{k}"
+        default = getattr(defaults, k)
+        if dataclasses.is_dataclass(default):
+            v = section_from_dict(type(default), v, key, file)
+        elif v is None or default is None:
+            pass
+        elif isinstance(default, tuple):
+            if not isinstance(v, (list, tuple)):
+                raise ConfigError(f"{where}{key}: expected a list, got {v!r}")
+            v = tuple(v)
+        elif isinstance(default, bool) or isinstance(v, bool):
+            if not (isinstance(v, bool) and isinstance(default, bool)):
+                raise ConfigError(f"{where}{key}: expected {type(default).__name__}, got {v!r}")
+        elif isinstance(default, (int, float)):
+            if not isinstance(v, (int, float)):
+                raise ConfigError(f"{where}{key}: expected a number, got {v!r}")
+            if isinstance(default, int) and not float(v).is_integer():
+                raise ConfigError(f"{where}{key}: expected an integer, got {v!r}")
+            v = type(default)(v)
+        elif isinstance(default, str) and not isinstance(v, str):
+            if not (isinstance(v, (list, tuple)) or v is None):   # "profile" | [names] | null fields
+                raise ConfigError(f"{where}{key}: expected a string, got {v!r}")
+            v = tuple(v) if isinstance(v, list) else v
+        kw[k] = v
+    try:
+        return cls(**kw)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}{section}: {exc}") from exc

@@ -79,7 +79,7 @@ __all__ = [
     "GeoFix", "TargetReport", "TrackEntry", "CameraIdentity", "ReportRates", "MessageSchedule",
     "CameraReporter", "decode_track_list", "pack", "TRACK_LIST_MSG_ID", "TRACK_LIST_NAME",
     "TRACK_FIELDS", "TRACKS_PER_MESSAGE", "FLAG_SELECTED", "TRACKING_STATES", "BUILDERS", "REQUESTABLE",
-    "HEARTBEAT_TYPES",
+    "HEARTBEAT_TYPES", "OperatorNotices",
 ]
 
 NAN = float("nan")
@@ -394,6 +394,17 @@ class CameraReporter:
             HEARTBEAT_TYPES[self.identity.heartbeat_type], mavlink.MAV_AUTOPILOT_INVALID, 0, 0, system_status,
         )
 
+    def statustext(self, severity: int, text: str):
+        """STATUSTEXT for the operator's screen: ``text`` UTF-8, cut to the field's 50 bytes."""
+        raw = text.encode()[:50]
+        while raw:                       # do not cut a multi-byte character in two
+            try:
+                raw.decode()
+                break
+            except UnicodeDecodeError:
+                raw = raw[:-1]
+        return self.mav.statustext_encode(int(severity), raw)
+
     def camera_information(self, time_boot_ms: int = 0):
         i = self.identity
         return self.mav.camera_information_encode(
@@ -527,6 +538,39 @@ BUILDERS = {
 }
 #: message ids MAV_CMD_REQUEST_MESSAGE may ask for: every message with a builder but HEARTBEAT
 REQUESTABLE = tuple(mid for mid in BUILDERS if mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+
+
+class OperatorNotices:
+    """STATUSTEXT on state changes, not every tick: ``notify(key, text, now)`` sends once per
+    ``key`` until ``clear(key)`` (the condition went away), and at most once per
+    ``min_interval_s`` per key even when it flaps. ``send(severity, text)`` puts it on the link.
+
+    Keys used by the app: 'target lost', 'telemetry stale', 'detector failing'
+    (FollowSession sends its own "follow stopped: <reason>" on each stop).
+    """
+
+    def __init__(self, send, min_interval_s: float = 5.0) -> None:
+        self._send = send
+        self.min_interval_s = float(min_interval_s)
+        self._active: set[str] = set()
+        self._last: dict[str, float] = {}
+        self.sent: list[tuple[float, str]] = []
+
+    def notify(self, key: str, text: str, now: float, severity: int = mavlink.MAV_SEVERITY_WARNING) -> bool:
+        if key in self._active:
+            return False
+        last = self._last.get(key)
+        if last is not None and 0.0 <= now - last < self.min_interval_s:
+            return False
+        self._active.add(key)
+        self._last[key] = now
+        log.warning("operator: %s", text)
+        self.sent.append((now, text))
+        self._send(severity, text)
+        return True
+
+    def clear(self, key: str) -> None:
+        self._active.discard(key)
 
 
 def pack(msg, mav=None) -> bytes:

@@ -6,11 +6,19 @@ anything may be sent at all.
 
 Outputs (pymavlink 2.4.50, MAVLink 2)
 -------------------------------------
-GIMBAL_MANAGER_SET_PITCHYAW (287)  from :class:`GimbalRateCommand`
+GIMBAL_MANAGER_SET_PITCHYAW (287)  from :class:`GimbalRateCommand` — ArduPilot's gimbal path
     to the autopilot's gimbal manager (``autopilot_sysid/compid``, default 1/1),
     ``gimbal_device_id`` 0 (primary), ``pitch``/``yaw`` angles NaN (= ignore: rate control),
     ``pitch_rate``/``yaw_rate`` rad/s clipped to ±``max_gimbal_rate_rad_s`` (NaN = ignore that
     axis), ``flags`` ``gimbal_flags`` (0: yaw follows the vehicle).
+MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE (1001) + GIMBAL_MANAGER_SET_ATTITUDE (282) — PX4's gimbal path
+    PX4 has no handler for SET_PITCHYAW, and InputMavlinkGimbalV2::_process_set_attitude obeys
+    SET_ATTITUDE only from ``sysid/compid_primary_control``, which _process_command sets from
+    DO_GIMBAL_MANAGER_CONFIGURE param1/param2 (0..255 = that id, -1 unchanged, -2 the autopilot
+    itself, -3 release if in control). So the session first sends CONFIGURE(param1 our sysid,
+    param2 our compid, param3/4 -1, param7 gimbal_device_id), then SET_ATTITUDE with ``q`` all NaN
+    (no attitude) and ``angular_velocity_x`` NaN, ``_y`` = pitch rate, ``_z`` = yaw rate; on stop
+    it releases control with CONFIGURE(-3, -3).
 FOLLOW_TARGET (144) and GLOBAL_POSITION_INT (33)  from :class:`FollowBeacon`
     ArduPilot's Follow mode reads either from the system named by FOLL_SYSID and **drops
     messages whose sysid equals its own**, so the beacon goes out under ``beacon_sysid``
@@ -28,6 +36,19 @@ SET_POSITION_TARGET_LOCAL_NED (84)  from :class:`VelocitySetpoint`
 
 Non-finite velocities / positions raise ``ValueError``: a NaN must never reach the vehicle.
 
+Stopping what was started
+-------------------------
+:class:`FollowSession` is the one object that sends these messages, so it is the one place that
+knows what was started. ArduPilot keeps a MAVLink gimbal rate target until it is replaced and flies
+the last guided velocity for GUID_TIMEOUT (3 s), so when following ends for any reason (STOP,
+release, target lost, gate closed, link or telemetry stale, the gimbal taken by a ground station,
+shutdown) :meth:`FollowSession.stop` sends at once a zero-rate gimbal command (if rates were sent)
+and a zero-velocity setpoint (if vehicle following ran), logs the reason and sends STATUSTEXT
+"follow stopped: <reason>". After it nothing non-zero is sent until following starts again. Where
+the autopilot needs a stream (PX4 OFFBOARD fails over without setpoints), :meth:`FollowSession.tick`
+keeps the zero setpoint streaming at ``stream_hz`` until the vehicle leaves that mode. When a ground
+station took the gimbal, no zero rate is sent: it would override the operator's command.
+
 Safety gate
 -----------
 :class:`SafetyGate` ``check(inputs, now) -> GateDecision(allowed, reason, detail)``: everything
@@ -39,9 +60,12 @@ reason             fails when
 DISABLED           follow not explicitly enabled by the operator
 LINK_DOWN          the MAVLink link reports no traffic
 NO_HEARTBEAT       no autopilot HEARTBEAT yet, or the last one older than ``heartbeat_timeout_s``
+NO_PROFILE         the HEARTBEAT's autopilot is neither ArduPilot nor PX4 (``mav.profiles``)
 NOT_ARMED          ``require_armed`` and HEARTBEAT.base_mode lacks MAV_MODE_FLAG_SAFETY_ARMED (128)
-WRONG_MODE         ``allowed_modes`` given and HEARTBEAT.custom_mode not in it (ArduCopter GUIDED 4,
-                   FOLLOW 23 by default)
+WRONG_MODE         the mode (decoded by the autopilot's profile) is not allowed: ``allowed_modes``
+                   "profile" = the profile's vehicle-following modes (ArduCopter GUIDED / FOLLOW,
+                   Rover GUIDED / FOLLOW, PX4 OFFBOARD / AUTO_FOLLOW_TARGET, none on ArduPlane),
+                   None = any mode (gimbal following), or a tuple of mode names / custom_mode numbers
 TELEMETRY_STALE    no vehicle pose yet, or the last one older than ``telemetry_timeout_s``
 NO_TARGET          nothing selected / the target was never matched
 TARGET_LOST        the target last matched more than ``target_lost_timeout_s`` ago
@@ -58,6 +82,7 @@ import math
 from dataclasses import dataclass
 
 from mav._pymavlink import mavlink
+from mav.profiles import PROFILE_NAMES, AutopilotProfile, profile_for
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +90,7 @@ __all__ = [
     "GimbalRateCommand", "FollowBeacon", "VelocitySetpoint", "FollowConfig", "FollowEncoder",
     "send_as", "source_ids", "VELOCITY_ONLY_TYPE_MASK",
     "GateReason", "VehicleHeartbeat", "GateInputs", "SafetyConfig", "GateDecision", "SafetyGate",
+    "FollowSession", "gimbal_takeover", "STOP_REASONS",
 ]
 
 NAN = float("nan")
@@ -131,6 +157,8 @@ class VelocitySetpoint:
 class FollowConfig:
     """Follow output settings.
 
+    sysid, compid     the companion's own ids (the sender of gimbal and setpoint messages): PX4's
+                      gimbal manager is configured to take rates from them
     autopilot_sysid, autopilot_compid  target of setpoints and gimbal commands (1 / 1)
     beacon_sysid      sysid of the beacon (ArduPilot FOLL_SYSID); must differ from the autopilot's
     beacon_compid     component id of the beacon
@@ -139,8 +167,11 @@ class FollowConfig:
     max_gimbal_rate_rad_s  |pitch_rate|, |yaw_rate| bound
     max_speed_xy_m_s  horizontal speed bound (vector norm)
     max_speed_z_m_s   vertical speed bound
+    stream_hz         zero setpoints after a stop, in a mode that needs a stream (PX4 OFFBOARD ≥ 2 Hz)
     """
 
+    sysid: int = 1
+    compid: int = mavlink.MAV_COMP_ID_CAMERA
     autopilot_sysid: int = 1
     autopilot_compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1
     beacon_sysid: int = 2
@@ -150,8 +181,15 @@ class FollowConfig:
     max_gimbal_rate_rad_s: float = 1.0
     max_speed_xy_m_s: float = 5.0
     max_speed_z_m_s: float = 1.0
+    stream_hz: float = 10.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.stream_hz, (int, float)) and math.isfinite(self.stream_hz) and 2.0 <= self.stream_hz <= 50.0):
+            raise ValueError(f"FollowConfig.stream_hz must be 2..50 Hz (PX4 OFFBOARD needs > 2 Hz), got {self.stream_hz!r}")
+        for name in ("sysid", "compid"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and 1 <= v <= 255):
+                raise ValueError(f"FollowConfig.{name} must be 1..255, got {v!r}")
         for name in ("autopilot_sysid", "beacon_sysid"):
             v = getattr(self, name)
             if not (isinstance(v, int) and 1 <= v <= 255):
@@ -181,14 +219,8 @@ class FollowEncoder:
         self._mav = mavlink.MAVLink(None)
 
     def gimbal(self, cmd: GimbalRateCommand):
+        """GIMBAL_MANAGER_SET_PITCHYAW (ArduPilot)."""
         c = self.config
-        lim = c.max_gimbal_rate_rad_s
-
-        def rate(name: str, v: float) -> float:
-            v = float(v)
-            if math.isnan(v):
-                return NAN
-            return min(lim, max(-lim, _need_finite(name, v)))
 
         def angle(name: str, v: float) -> float:
             v = float(v)
@@ -196,9 +228,35 @@ class FollowEncoder:
 
         return self._mav.gimbal_manager_set_pitchyaw_encode(
             c.autopilot_sysid, c.autopilot_compid, c.gimbal_flags, c.gimbal_device_id,
-            angle("pitch", cmd.pitch), angle("yaw", cmd.yaw),
-            rate("pitch_rate", cmd.pitch_rate), rate("yaw_rate", cmd.yaw_rate),
+            angle("pitch", cmd.pitch), angle("yaw", cmd.yaw), *self._rates(cmd),
         )
+
+    def gimbal_attitude_rates(self, cmd: GimbalRateCommand):
+        """GIMBAL_MANAGER_SET_ATTITUDE (PX4): q all NaN, rates in angular_velocity_y (pitch) / _z (yaw)."""
+        c = self.config
+        pitch_rate, yaw_rate = self._rates(cmd)
+        return self._mav.gimbal_manager_set_attitude_encode(
+            c.autopilot_sysid, c.autopilot_compid, c.gimbal_flags, c.gimbal_device_id,
+            [NAN, NAN, NAN, NAN], NAN, pitch_rate, yaw_rate,
+        )
+
+    def gimbal_configure(self, take: bool = True):
+        """MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: primary control to our ids (take) or released (-3)."""
+        c = self.config
+        sysid, compid = (c.sysid, c.compid) if take else (-3, -3)
+        return self._mav.command_long_encode(
+            c.autopilot_sysid, c.autopilot_compid, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, 0,
+            float(sysid), float(compid), -1.0, -1.0, 0.0, 0.0, float(c.gimbal_device_id),
+        )
+
+    def _rates(self, cmd: GimbalRateCommand) -> tuple[float, float]:
+        lim = self.config.max_gimbal_rate_rad_s
+
+        def rate(name: str, v: float) -> float:
+            v = float(v)
+            return NAN if math.isnan(v) else min(lim, max(-lim, _need_finite(name, v)))
+
+        return rate("pitch_rate", cmd.pitch_rate), rate("yaw_rate", cmd.yaw_rate)
 
     def follow_target(self, b: FollowBeacon):
         lat, lon, alt = self._position(b)
@@ -285,6 +343,7 @@ class GateReason(enum.Enum):
     DISABLED = "follow not enabled"
     LINK_DOWN = "MAVLink link down"
     NO_HEARTBEAT = "no autopilot heartbeat"
+    NO_PROFILE = "autopilot not supported"
     NOT_ARMED = "vehicle not armed"
     WRONG_MODE = "vehicle not in a follow mode"
     TELEMETRY_STALE = "vehicle telemetry stale"
@@ -299,6 +358,8 @@ class VehicleHeartbeat:
     base_mode: int
     custom_mode: int
     time: float
+    autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    mav_type: int = mavlink.MAV_TYPE_QUADROTOR
 
     @property
     def armed(self) -> bool:
@@ -306,7 +367,7 @@ class VehicleHeartbeat:
 
     @classmethod
     def from_msg(cls, msg, now: float) -> "VehicleHeartbeat":
-        return cls(int(msg.base_mode), int(msg.custom_mode), float(now))
+        return cls(int(msg.base_mode), int(msg.custom_mode), float(now), int(msg.autopilot), int(msg.type))
 
 
 @dataclass(frozen=True)
@@ -331,23 +392,31 @@ class GateInputs:
 class SafetyConfig:
     """Gate settings.
 
-    allowed_modes          tuple[int]|None  HEARTBEAT.custom_mode values allowed (ArduCopter GUIDED 4,
-                                            FOLLOW 23); None = any mode
+    allowed_modes          "profile" | None | tuple  "profile": the autopilot profile's vehicle-following
+                                            modes; None: any mode; a tuple of mode names (as the
+                                            profile decodes them, e.g. "GUIDED") or custom_mode numbers
+    autopilot              str              profile: "auto" (from the HEARTBEAT) or a mav.profiles name
     require_armed          bool             need MAV_MODE_FLAG_SAFETY_ARMED
     heartbeat_timeout_s    float            autopilot heartbeat older than this = no heartbeat (1 Hz nominal)
     telemetry_timeout_s    float            vehicle pose older than this = stale
     target_lost_timeout_s  float            target unmatched longer than this = lost (coasting shorter is fine)
     """
 
-    allowed_modes: tuple[int, ...] | None = (4, 23)
+    allowed_modes: tuple[int | str, ...] | str | None = "profile"
+    autopilot: str = "auto"
     require_armed: bool = True
     heartbeat_timeout_s: float = 3.0
     telemetry_timeout_s: float = 0.5
     target_lost_timeout_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.allowed_modes is not None and not all(isinstance(m, int) and m >= 0 for m in self.allowed_modes):
-            raise ValueError(f"SafetyConfig.allowed_modes must be non-negative integers or None, got {self.allowed_modes!r}")
+        ok = self.allowed_modes is None or self.allowed_modes == "profile" or (
+            isinstance(self.allowed_modes, tuple)
+            and all((isinstance(m, int) and m >= 0) or (isinstance(m, str) and m) for m in self.allowed_modes))
+        if not ok:
+            raise ValueError(f"SafetyConfig.allowed_modes must be 'profile', None or mode names / numbers, got {self.allowed_modes!r}")
+        if self.autopilot not in PROFILE_NAMES:
+            raise ValueError(f"SafetyConfig.autopilot must be one of {', '.join(PROFILE_NAMES)}, got {self.autopilot!r}")
         for name in ("heartbeat_timeout_s", "telemetry_timeout_s", "target_lost_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -356,9 +425,13 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class GateDecision:
+    """``output`` 'velocity' / 'beacon' in a vehicle-following mode of the profile (None otherwise)."""
+
     allowed: bool
     reason: GateReason
     detail: str = ""
+    profile: AutopilotProfile | None = None
+    output: str | None = None
 
     def __str__(self) -> str:
         return self.reason.value + (f" ({self.detail})" if self.detail else "")
@@ -402,15 +475,193 @@ class SafetyGate:
             return GateDecision(False, GateReason.NO_HEARTBEAT, "none received")
         if not math.isfinite(hb.time) or age(hb.time) > c.heartbeat_timeout_s:
             return GateDecision(False, GateReason.NO_HEARTBEAT, f"last {age(hb.time):.1f} s ago")
+        profile = profile_for(hb.autopilot, hb.mav_type, c.autopilot)
+        if profile is None:
+            return GateDecision(False, GateReason.NO_PROFILE, f"HEARTBEAT autopilot {hb.autopilot}")
         if c.require_armed and not hb.armed:
-            return GateDecision(False, GateReason.NOT_ARMED)
-        if c.allowed_modes is not None and hb.custom_mode not in c.allowed_modes:
-            return GateDecision(False, GateReason.WRONG_MODE, f"custom_mode {hb.custom_mode}, allowed {list(c.allowed_modes)}")
+            return GateDecision(False, GateReason.NOT_ARMED, profile=profile)
+        mode = profile.mode_name(hb.custom_mode)
+        output = profile.output_in(hb.custom_mode)
+        if c.allowed_modes == "profile":
+            allowed_modes = tuple(profile.vehicle_modes)
+        else:
+            allowed_modes = c.allowed_modes
+        if allowed_modes is not None and mode not in allowed_modes and hb.custom_mode not in allowed_modes:
+            return GateDecision(False, GateReason.WRONG_MODE, f"{profile.name} {mode}, allowed {list(allowed_modes)}", profile)
         if i.telemetry_time is None or not math.isfinite(i.telemetry_time) or age(i.telemetry_time) > c.telemetry_timeout_s:
             return GateDecision(False, GateReason.TELEMETRY_STALE,
-                                "none" if i.telemetry_time is None else f"{age(i.telemetry_time):.2f} s old")
+                                "none" if i.telemetry_time is None else f"{age(i.telemetry_time):.2f} s old", profile)
         if i.target_seen_time is None or not math.isfinite(i.target_seen_time):
-            return GateDecision(False, GateReason.NO_TARGET)
+            return GateDecision(False, GateReason.NO_TARGET, profile=profile)
         if age(i.target_seen_time) > c.target_lost_timeout_s:
-            return GateDecision(False, GateReason.TARGET_LOST, f"unmatched for {age(i.target_seen_time):.2f} s")
-        return GateDecision(True, GateReason.OK)
+            return GateDecision(False, GateReason.TARGET_LOST, f"unmatched for {age(i.target_seen_time):.2f} s", profile)
+        return GateDecision(True, GateReason.OK, profile=profile, output=output)
+
+
+# -- the one sender of follow commands -----------------------------------------------------------
+_GIMBAL_COMMANDS = {
+    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_MOUNT_CONTROL,
+    mavlink.MAV_CMD_DO_SET_ROI, mavlink.MAV_CMD_DO_SET_ROI_LOCATION, mavlink.MAV_CMD_DO_SET_ROI_NONE,
+    mavlink.MAV_CMD_DO_SET_ROI_SYSID, mavlink.MAV_CMD_DO_SET_ROI_WPNEXT_OFFSET,
+}
+_GIMBAL_MESSAGES = ("GIMBAL_MANAGER_SET_PITCHYAW", "GIMBAL_MANAGER_SET_ATTITUDE", "GIMBAL_MANAGER_SET_MANUAL_CONTROL")
+
+
+def gimbal_takeover(msg, own: tuple[int, int], autopilot: tuple[int, int]) -> str | None:
+    """Who took the gimbal ("SYSID/COMPID"), if ``msg`` shows another controller commanding it; else None.
+
+    A manual gimbal / ROI command from anyone but us (GIMBAL_MANAGER_SET_* messages, the
+    DO_GIMBAL_MANAGER_PITCHYAW / DO_MOUNT_CONTROL / DO_SET_ROI* commands), or a
+    GIMBAL_MANAGER_STATUS from the autopilot whose primary control is someone else (ArduPilot and
+    PX4 report there who last took the gimbal).
+    """
+    mtype = msg.get_type()
+    src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+    who = None
+    if src == tuple(own):
+        return None
+    if mtype in _GIMBAL_MESSAGES or (mtype in ("COMMAND_LONG", "COMMAND_INT") and int(msg.command) in _GIMBAL_COMMANDS):
+        who = src
+    elif mtype == "GIMBAL_MANAGER_STATUS" and src == tuple(autopilot):
+        primary = (int(msg.primary_control_sysid), int(msg.primary_control_compid))
+        if primary != (0, 0) and primary != tuple(own):
+            who = primary
+    if who is None:
+        return None
+    log.info("gimbal: %s from %d/%d: %d/%d controls the gimbal", mtype, *src, *who)
+    return f"{who[0]}/{who[1]}"
+
+
+#: GateReason -> the reason in "follow stopped: <reason>" (STATUSTEXT text, ≤ 50 bytes)
+STOP_REASONS = {
+    GateReason.DISABLED: "follow disabled", GateReason.LINK_DOWN: "link stale",
+    GateReason.NO_HEARTBEAT: "autopilot heartbeat lost", GateReason.NO_PROFILE: "autopilot not supported",
+    GateReason.NOT_ARMED: "vehicle disarmed", GateReason.WRONG_MODE: "mode changed",
+    GateReason.TELEMETRY_STALE: "telemetry stale", GateReason.NO_TARGET: "selection released",
+    GateReason.TARGET_LOST: "target lost",
+}
+
+
+class FollowSession:
+    """Sends every follow command, remembers what was started, and stops it (module docstring).
+
+    ``send(msg, as_ids)`` puts a message on the link (``as_ids`` = (sysid, compid) to send under,
+    the beacon's; None = the companion's own ids); ``statustext(severity, text)`` reaches the
+    operator. The profile decides the gimbal path and whether a stopped mode needs a stream.
+    """
+
+    def __init__(self, encoder: FollowEncoder, send, statustext=None) -> None:
+        self.encoder = encoder
+        self.config = encoder.config
+        self._send = send
+        self._statustext = statustext or (lambda severity, text: None)
+        self.profile: AutopilotProfile | None = None
+        self.gimbal_started = False       # non-zero rates were sent since the last stop
+        self.vehicle_started = False      # a beacon or velocity setpoint was sent since the last stop
+        self._gimbal_configured = False   # PX4: primary control is ours
+        self._stream_mode: str | None = None    # streaming zero setpoints while the vehicle is in this mode
+        self._last_stream = -math.inf
+        self._holding = False
+        self.stops: list[tuple[float, str]] = []
+
+    @property
+    def active(self) -> bool:
+        return self.gimbal_started or self.vehicle_started
+
+    # -- commands ---------------------------------------------------------------------------------
+    def gimbal(self, cmd: GimbalRateCommand, now: float) -> None:
+        if self.profile is not None and self.profile.gimbal == "manager_attitude":
+            if not self._gimbal_configured:
+                self._send(self.encoder.gimbal_configure(True), None)
+                self._gimbal_configured = True
+            self._send(self.encoder.gimbal_attitude_rates(cmd), None)
+        else:
+            self._send(self.encoder.gimbal(cmd), None)
+        moving = any(math.isfinite(v) and v != 0.0 for v in (cmd.pitch_rate, cmd.yaw_rate))
+        self._starting(now, gimbal=moving)
+
+    def beacon(self, b: FollowBeacon, now: float) -> None:
+        c = self.config
+        self._send(self.encoder.follow_target(b), (c.beacon_sysid, c.beacon_compid))
+        self._starting(now, vehicle=True)
+
+    def velocity(self, sp: VelocitySetpoint, now: float) -> None:
+        self._send(self.encoder.velocity(sp), None)
+        self._stream_mode = None
+        self._starting(now, vehicle=True)
+
+    def hold(self, now: float, time_boot_ms: int = 0) -> None:
+        """Zero rates / zero velocity for what is running, once, without ending following: no motor
+        command from a stale pose. The next command resumes; a stop still ends it (and says so)."""
+        if self._holding or not self.active:
+            return
+        self._holding = True
+        if self.gimbal_started:
+            self._zero_gimbal()
+        if self.vehicle_started:
+            self._send(self.encoder.velocity(VelocitySetpoint(0.0, 0.0, 0.0, time_boot_ms)), None)
+        log.info("follow: holding (stale pose)")
+
+    def _starting(self, now: float, gimbal: bool = False, vehicle: bool = False) -> None:
+        self._holding = False
+        if not self.active and (gimbal or vehicle):
+            log.info("follow: started (%s)", "gimbal" if gimbal else "vehicle")
+        self.gimbal_started |= gimbal
+        self.vehicle_started |= vehicle
+
+    def _zero_gimbal(self) -> None:
+        zero = GimbalRateCommand(0.0, 0.0)
+        if self.profile is not None and self.profile.gimbal == "manager_attitude":
+            self._send(self.encoder.gimbal_attitude_rates(zero), None)
+        else:
+            self._send(self.encoder.gimbal(zero), None)
+
+    # -- ending -----------------------------------------------------------------------------------
+    def apply(self, decision: GateDecision, now: float, heartbeat: VehicleHeartbeat | None, time_boot_ms: int = 0) -> bool:
+        """One control step's gate decision: True = send commands now; False = following is not
+        allowed, so what was started is stopped (reason :data:`STOP_REASONS`) and streams kept."""
+        if decision.profile is not None:
+            self.profile = decision.profile
+        if decision.allowed:
+            return True
+        self.stop(STOP_REASONS.get(decision.reason, decision.reason.value), now, heartbeat, time_boot_ms)
+        self.tick(now, heartbeat, time_boot_ms)
+        return False
+
+    def stop(self, reason: str, now: float, heartbeat: VehicleHeartbeat | None = None, time_boot_ms: int = 0,
+             gimbal_taken: bool = False) -> bool:
+        """End following: zero what was started, log, STATUSTEXT. False (nothing sent) when idle."""
+        if not self.active and not self._gimbal_configured:
+            return False
+        if self.gimbal_started and not gimbal_taken:
+            self._zero_gimbal()
+        if self._gimbal_configured and not gimbal_taken:
+            self._send(self.encoder.gimbal_configure(False), None)      # PX4: release primary control
+        if self.vehicle_started:
+            self._send(self.encoder.velocity(VelocitySetpoint(0.0, 0.0, 0.0, time_boot_ms)), None)
+            if heartbeat is not None and self.profile is not None and self.profile.needs_stream(heartbeat.custom_mode):
+                self._stream_mode = self.profile.mode_name(heartbeat.custom_mode)
+                self._last_stream = now
+        was = ("gimbal " if self.gimbal_started else "") + ("vehicle" if self.vehicle_started else "")
+        self.gimbal_started = self.vehicle_started = self._gimbal_configured = self._holding = False
+        self.stops.append((now, reason))
+        log.warning("follow stopped (%s): %s", was.strip() or "gimbal control", reason)
+        self._statustext(mavlink.MAV_SEVERITY_WARNING, f"follow stopped: {reason}")
+        return True
+
+    def tick(self, now: float, heartbeat: VehicleHeartbeat | None, time_boot_ms: int = 0) -> None:
+        """After a stop in a streaming mode: a zero setpoint every 1/stream_hz until the mode changes."""
+        if self._stream_mode is None or self.active:
+            return
+        mode = None if heartbeat is None or self.profile is None else self.profile.mode_name(heartbeat.custom_mode)
+        if mode != self._stream_mode:
+            log.info("follow: vehicle left %s; zero setpoints no longer streamed", self._stream_mode)
+            self._stream_mode = None
+            return
+        if now - self._last_stream >= 1.0 / self.config.stream_hz or now < self._last_stream:
+            self._last_stream = now
+            self._send(self.encoder.velocity(VelocitySetpoint(0.0, 0.0, 0.0, time_boot_ms)), None)
+
+    @property
+    def streaming(self) -> bool:
+        return self._stream_mode is not None

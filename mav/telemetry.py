@@ -1013,48 +1013,9 @@ def telemetry_config_from_dict(data: dict | None, file=None) -> TelemetryConfig:
     Keys are the TelemetryConfig fields; ``time:`` holds TimeSyncConfig fields. Unknown keys, wrong
     types and out-of-range values raise ``dmtrack.config.ConfigError`` naming the file and field.
     """
-    import dataclasses
+    from dmtrack.config import section_from_dict
 
-    from dmtrack.config import ConfigError
-
-    where = f"{file}: " if file else ""
-    data = {} if data is None else data
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}telemetry: expected a mapping, got {type(data).__name__}")
-
-    def build(cls, d, prefix):
-        names = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - set(names))
-        if unknown:
-            raise ConfigError(f"{where}{prefix}{unknown[0]}: unknown key (valid: {', '.join(sorted(names))})")
-        kw = {}
-        for k, v in d.items():
-            default = getattr(cls(), k) if k != "time" else None
-            if k == "time" and cls is TelemetryConfig:
-                if not isinstance(v, dict):
-                    raise ConfigError(f"{where}{prefix}time: expected a mapping")
-                kw[k] = build(TimeSyncConfig, v, prefix + "time.")
-                continue
-            if isinstance(default, tuple):
-                if not isinstance(v, (list, tuple)):
-                    raise ConfigError(f"{where}{prefix}{k}: expected [system, component], got {v!r}")
-                v = tuple(v)
-            elif isinstance(default, bool) or isinstance(v, bool):
-                if not isinstance(v, bool) or not isinstance(default, bool):
-                    raise ConfigError(f"{where}{prefix}{k}: expected {type(default).__name__}, got {v!r}")
-            elif isinstance(default, (int, float)):
-                if not isinstance(v, (int, float)) or (isinstance(default, int) and not isinstance(default, bool) and not float(v).is_integer()):
-                    raise ConfigError(f"{where}{prefix}{k}: expected a number, got {v!r}")
-                v = type(default)(v)
-            elif isinstance(default, str) and not isinstance(v, str):
-                raise ConfigError(f"{where}{prefix}{k}: expected a string, got {v!r}")
-            kw[k] = v
-        try:
-            return cls(**kw)
-        except ValueError as exc:
-            raise ConfigError(f"{where}{prefix.rstrip('.') or 'telemetry'}: {exc}") from exc
-
-    return build(TelemetryConfig, data, "telemetry.")
+    return section_from_dict(TelemetryConfig, data, "telemetry", file)
 
 
 def load_telemetry_config(path) -> TelemetryConfig:

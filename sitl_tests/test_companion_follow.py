@@ -1,9 +1,17 @@
 """Follow mode in replays of orbit_track (TRACK_POINT on gt target 10 at frame 30, STOP at 200).
 
-The recording's autopilot is armed in GUIDED (HEARTBEAT base_mode 153, custom_mode 4). Variants
-rewrite the autopilot's HEARTBEATs in a copy of the tlog (disarmed; LOITER) to check the safety
-gate. Everything the companion sends is read back from companion.tlog:
-GIMBAL_MANAGER_SET_PITCHYAW (287), FOLLOW_TARGET (144), SET_POSITION_TARGET_LOCAL_NED (84).
+The recording's autopilot is an ArduCopter (HEARTBEAT autopilot 3, type QUADROTOR) armed in
+GUIDED (base_mode 153, custom_mode 4). Variants rewrite a copy of the tlog (disarmed; LOITER;
+FOLLOW; HEARTBEATs changed part-way; ATTITUDE cut off; a ground station's gimbal command
+injected) or of det.txt (the detections end) to check the safety gate and every way following
+ends. Everything the companion sends is read back from companion.tlog:
+GIMBAL_MANAGER_SET_PITCHYAW (287), FOLLOW_TARGET (144), SET_POSITION_TARGET_LOCAL_NED (84),
+STATUSTEXT (253).
+
+ArduPilot behaviour these tests rely on: ArduCopter/mode.h ``enum class Number`` (GUIDED 4,
+LOITER 5, FOLLOW 23); the guided-mode velocity is flown until GUID_TIMEOUT (3 s,
+ArduCopter/mode_guided.cpp) and a MAVLink gimbal rate target is kept until replaced
+(libraries/AP_Mount/AP_Mount_Backend.cpp, set_rate_target), which is why a stop must send zeros.
 """
 from __future__ import annotations
 
@@ -29,7 +37,8 @@ TARGET = 10
 SELECT_FRAME, STOP_FRAME = 30, 200
 FOLLOW_TYPES = ("GIMBAL_MANAGER_SET_PITCHYAW", "FOLLOW_TARGET", "SET_POSITION_TARGET_LOCAL_NED")
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-GUIDED, LOITER = 4, 5
+GUIDED, LOITER, FOLLOW = 4, 5, 23
+EVENT_FRAME = 70           # where the variants below change something mid-follow (they stop at frame 95-115)
 TIMES = np.loadtxt(REC / "frames.csv", delimiter=",", skiprows=1)[:, 1]
 
 
@@ -37,28 +46,39 @@ def frame_of(t: float) -> int:
     return int(np.argmin(np.abs(TIMES - t))) + 1
 
 
-def rewrite_heartbeats(src: Path, dst: Path, base_mode: int | None = None, custom_mode: int | None = None) -> None:
-    """Copy a tlog, changing the autopilot's (1/1) HEARTBEAT base_mode / custom_mode."""
+def rewrite_heartbeats(src: Path, dst: Path, base_mode: int | None = None, custom_mode: int | None = None,
+                       after: float = -math.inf) -> None:
+    """Copy a tlog, changing the autopilot's (1/1) HEARTBEAT base_mode / custom_mode (from ``after`` on)."""
     enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    conn = mavutil.mavlink_connection(str(src))
     n = 0
+
+    def edit(m, buf):
+        nonlocal n
+        if m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1) and m._timestamp >= after:
+            hb = enc.heartbeat_encode(m.type, m.autopilot, m.base_mode if base_mode is None else base_mode,
+                                      m.custom_mode if custom_mode is None else custom_mode,
+                                      m.system_status, m.mavlink_version)
+            enc.seq = m.get_seq()
+            n += 1
+            return [hb.pack(enc)]
+        return [buf]
+
+    rewrite_tlog(src, dst, edit)
+    assert n >= 3
+
+
+def rewrite_tlog(src: Path, dst: Path, edit) -> None:
+    """Copy a tlog record by record; ``edit(msg, buf) -> [bufs]`` (empty: dropped), same record time."""
+    conn = mavutil.mavlink_connection(str(src))
     with open(dst, "wb") as f:
         while (m := conn.recv_match()) is not None:
-            buf = bytes(m.get_msgbuf())
-            if m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1):
-                hb = enc.heartbeat_encode(m.type, m.autopilot, m.base_mode if base_mode is None else base_mode,
-                                          m.custom_mode if custom_mode is None else custom_mode,
-                                          m.system_status, m.mavlink_version)
-                enc.seq = m.get_seq()
-                buf = hb.pack(enc)
-                n += 1
-            f.write(struct.pack(">Q", int(round(m._timestamp * 1e6))) + buf)
+            for buf in edit(m, bytes(m.get_msgbuf())):
+                f.write(struct.pack(">Q", int(round(m._timestamp * 1e6))) + buf)
     conn.close()
-    assert n >= 10
 
 
-def run(out: Path, follow: str, tlog: Path = REC / "flight.tlog") -> tuple[dict, list]:
-    summary = run_recording(REC, out, mav=str(tlog), latency=0.03, follow=follow)
+def run(out: Path, follow: str, tlog: Path = REC / "flight.tlog", **kw) -> tuple[dict, list]:
+    summary = run_recording(REC, out, mav=str(tlog), latency=0.03, follow=follow, **kw)
     conn = mavutil.mavlink_connection(str(out / "companion.tlog"))
     msgs = []
     while (m := conn.recv_match()) is not None:
@@ -82,22 +102,119 @@ def vehicle_run(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def beacon_run(tmp_path_factory):
+    """ArduCopter in FOLLOW (23): the beacon only, ArduPilot computes its own velocity."""
+    tmp = tmp_path_factory.mktemp("beacon")
+    rewrite_heartbeats(REC / "flight.tlog", tmp / "flight.tlog", custom_mode=FOLLOW)
+    return run(tmp / "out", "vehicle", tmp / "flight.tlog")
+
+
+@pytest.fixture(scope="module")
 def gt_target():
     gt = read_mot_results(REC / "gt" / "gt.txt")
     sel = gt.id == TARGET
     return {int(f): box for f, box in zip(gt.frame[sel], gt.xyxy[sel])}
 
 
-# -- (a) nothing follow-related without the conditions ------------------------------------------
+def moving(m) -> bool:
+    """A follow message that moves something (a non-zero rate or velocity, or a beacon)."""
+    if m.get_type() == "GIMBAL_MANAGER_SET_PITCHYAW":
+        return m.pitch_rate != 0 or m.yaw_rate != 0
+    if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+        return (m.vx, m.vy, m.vz) != (0, 0, 0)
+    return True
+
+
+def check_stopped(msgs, reason: str, t_event: float, within_s: float, zeros: set) -> float:
+    """Following ended for ``reason``: STATUSTEXT "follow stopped: <reason>" within ``within_s`` of
+    the event, the zero commands of ``zeros`` at that step, nothing moving from then on."""
+    texts = [m for m in msgs if m.get_type() == "STATUSTEXT" and m.text == f"follow stopped: {reason}"]
+    assert len(texts) == 1, [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
+    t_stop = texts[0]._timestamp
+    assert t_event - 0.05 <= t_stop <= t_event + within_s, (t_event, t_stop)
+    idx = next(i for i, m in enumerate(msgs) if m is texts[0])
+    before = follow_msgs(msgs[:idx])
+    assert any(moving(m) for m in before), "nothing was started"
+    stop_msgs = before[len(before) - len(zeros):] if zeros else []      # sent just before the STATUSTEXT
+    assert {m.get_type() for m in stop_msgs} == zeros and not any(moving(m) for m in stop_msgs)
+    assert all(m._timestamp == t_stop for m in stop_msgs)
+    if not zeros:
+        assert not [m for m in before if m._timestamp == t_stop and not moving(m)]
+    after = follow_msgs(msgs[idx + 1:])
+    assert not [m for m in after if moving(m)], [(m.get_type(), frame_of(m._timestamp)) for m in after if moving(m)]
+    return t_stop
+
+
+# -- (a) nothing follow-related without the conditions; a stop after STOP ---------------------------
 @pytest.mark.parametrize("follow", ["gimbal", "vehicle"])
-def test_nothing_before_the_selection_and_after_stop(follow, gimbal_run, vehicle_run):
+def test_nothing_before_the_selection_and_zeros_after_stop(follow, gimbal_run, vehicle_run):
     summary, msgs = gimbal_run if follow == "gimbal" else vehicle_run
     sent = follow_msgs(msgs)
     assert sent, f"{follow}: nothing sent at all (follow counters {summary['follow']})"
     frames = [frame_of(m._timestamp) for m in sent]
     assert min(frames) >= SELECT_FRAME, f"{follow}: follow output at frame {min(frames)}, before the selection"
-    assert max(frames) <= STOP_FRAME, f"{follow}: follow output at frame {max(frames)}, after STOP"
+    stop_cmd = [m for m in _gcs_commands() if m.command == mavlink.MAV_CMD_CAMERA_STOP_TRACKING][0]
+    zeros = {"GIMBAL_MANAGER_SET_PITCHYAW"} if follow == "gimbal" else {"SET_POSITION_TARGET_LOCAL_NED"}
+    t_stop = check_stopped(msgs, "stopped by the operator", stop_cmd._timestamp, 1.0, zeros)
+    assert frame_of(t_stop) <= STOP_FRAME + 1
     assert summary["follow"].get("NO_TARGET", 0) >= (SELECT_FRAME - 1) + (240 - STOP_FRAME) - 2, summary["follow"]
+
+
+def _gcs_commands():
+    conn = mavutil.mavlink_connection(str(REC / "flight.tlog"))
+    out = []
+    while (m := conn.recv_match(type="COMMAND_LONG")) is not None:
+        out.append(m)
+    conn.close()
+    return out
+
+
+def _drop_detections_after(src: Path, dst: Path, frame: int) -> None:
+    lines = [ln for ln in src.read_text().splitlines() if ln and int(float(ln.split(",")[0])) <= frame]
+    dst.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("case", ["mode changed", "vehicle disarmed", "telemetry stale", "target lost", "shutdown",
+                                  "gimbal taken"])
+def test_every_way_following_ends_sends_its_stop(tmp_path, case):
+    """A stop per reason, each within 1 s of following ending and nothing moving after it."""
+    t_event = float(TIMES[EVENT_FRAME - 1])
+    tlog, kw, within, follow = tmp_path / "flight.tlog", {}, 1.0, "vehicle"
+    if case == "mode changed":
+        rewrite_heartbeats(REC / "flight.tlog", tlog, custom_mode=LOITER, after=t_event)
+    elif case == "vehicle disarmed":
+        rewrite_heartbeats(REC / "flight.tlog", tlog, base_mode=89, after=t_event)
+    elif case == "telemetry stale":
+        follow = "gimbal"
+        rewrite_tlog(REC / "flight.tlog", tlog, lambda m, buf: [] if m.get_type() == "ATTITUDE" and m._timestamp > t_event else [buf])
+        within = 0.5 + 1.0                    # SafetyConfig.telemetry_timeout_s, then the next step
+    elif case == "target lost":
+        _drop_detections_after(REC / "det.txt", tmp_path / "det.txt", EVENT_FRAME)
+        kw["detector"] = f"dets:{tmp_path / 'det.txt'}"
+        within = 1.0 + 1.0                    # SafetyConfig.target_lost_timeout_s, then the next step
+        tlog, kw["max_frames"] = REC / "flight.tlog", EVENT_FRAME + 45
+    elif case == "shutdown":
+        follow, tlog, kw["max_frames"] = "gimbal", REC / "flight.tlog", EVENT_FRAME
+        t_event = float(TIMES[EVENT_FRAME - 1])
+    elif case == "gimbal taken":
+        follow = "gimbal"
+        gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        manual = gcs.gimbal_manager_set_pitchyaw_encode(1, 1, 0, 0, math.nan, math.nan, 0.2, 0.0)
+        done = []
+
+        def inject(m, buf):
+            if not done and m._timestamp >= t_event:
+                done.append(True)
+                return [buf, manual.pack(gcs)]
+            return [buf]
+
+        rewrite_tlog(REC / "flight.tlog", tlog, inject)
+    summary, msgs = run(tmp_path / "out", follow, tlog, **{"max_frames": EVENT_FRAME + 25, **kw})
+    reason = {"gimbal taken": "gimbal taken by 255/190"}.get(case, case)
+    zeros = {"gimbal": {"GIMBAL_MANAGER_SET_PITCHYAW"}, "vehicle": {"SET_POSITION_TARGET_LOCAL_NED"}}[follow]
+    if case == "gimbal taken":
+        zeros = set()                          # the operator's command must not be overridden by a zero rate
+    check_stopped(msgs, reason, t_event, within, zeros)
 
 
 @pytest.mark.parametrize("follow,base_mode,custom_mode,reason", [
@@ -115,20 +232,21 @@ def test_nothing_sent_when_disarmed_or_in_another_mode(tmp_path, follow, base_mo
                       f"{frame_of(sent[0]._timestamp)}) to a vehicle with base_mode {base_mode}, mode {custom_mode}; "
                       f"gate counters {summary['follow']}")
     assert summary["follow"].get(reason, 0) >= STOP_FRAME - SELECT_FRAME - 5, summary["follow"]
+    assert not [m for m in msgs if m.get_type() == "STATUSTEXT" and m.text.startswith("follow stopped")]
 
 
 # -- (b) armed, GUIDED, a selection --------------------------------------------------------------
 def test_gimbal_rates_point_towards_the_target(gimbal_run, gt_target):
     _, msgs = gimbal_run
     cam = _camera()
-    cmds = [m for m in msgs if m.get_type() == "GIMBAL_MANAGER_SET_PITCHYAW"]
+    cmds = [m for m in msgs if m.get_type() == "GIMBAL_MANAGER_SET_PITCHYAW" and moving(m)]
     assert len(cmds) >= 0.9 * (STOP_FRAME - SELECT_FRAME), len(cmds)   # one per frame while selected
     checked = 0
     for m in cmds:
         assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 100)
         assert (m.target_system, m.target_component) == (1, 1)
         assert math.isnan(m.pitch) and math.isnan(m.yaw)                 # rate control only
-        assert abs(m.pitch_rate) <= 1.0 and abs(m.yaw_rate) <= 1.0
+        assert abs(m.pitch_rate) <= math.radians(30) + 1e-6 and abs(m.yaw_rate) <= math.radians(30) + 1e-6
         box = gt_target.get(frame_of(m._timestamp))
         if box is None:
             continue
@@ -142,8 +260,19 @@ def test_gimbal_rates_point_towards_the_target(gimbal_run, gt_target):
     assert checked >= 100
 
 
-def test_follow_target_beacon_from_another_sysid_near_the_target(vehicle_run):
-    _, msgs = vehicle_run
+def test_follow_mode_gets_the_beacon_guided_gets_velocities_never_both(vehicle_run, beacon_run):
+    """ArduCopter FOLLOW flies to the FOLLOW_TARGET beacon itself (libraries/AP_Follow): no velocity
+    setpoints there; GUIDED takes velocity setpoints and no beacon."""
+    _, guided = vehicle_run
+    _, follow = beacon_run
+    assert not [m for m in guided if m.get_type() == "FOLLOW_TARGET"]
+    assert [m for m in guided if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert [m for m in follow if m.get_type() == "FOLLOW_TARGET"]
+    assert not [m for m in follow if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and moving(m)]
+
+
+def test_follow_target_beacon_from_another_sysid_near_the_target(beacon_run):
+    _, msgs = beacon_run
     meta = json.loads((REC / "meta.json").read_text())
     home = meta["home"]
     world = np.genfromtxt(REC / "gt_world.csv", delimiter=",", names=True)
@@ -168,7 +297,7 @@ def test_follow_target_beacon_from_another_sysid_near_the_target(vehicle_run):
 
 def test_velocity_setpoints_are_bounded_and_steady(vehicle_run):
     _, msgs = vehicle_run
-    sps = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    sps = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and moving(m)]
     assert len(sps) >= 0.8 * (STOP_FRAME - SELECT_FRAME), len(sps)
     for m in sps:
         assert (m.target_system, m.target_component) == (1, 1) and m.get_srcSystem() == 1
