@@ -79,6 +79,8 @@ class AppConfig:
     require_signing  drop unsigned commands
     lost_timeout_s the selection is released after its target has been lost this long
     status_hz      CAMERA_TRACKING_IMAGE_STATUS rate
+    track_list_hz, track_list_max_tracks  the DEBUG_FLOAT_ARRAY track list's rate and size (defaults
+                   fit a 57.6 kbit/s radio: mav/camera_protocol.py)
     follow_settings  companion.follow.FollowSettings (--config's follow: section); None: defaults
     safety         mav.follow.SafetyConfig (--config's safety: section); None: defaults, with any
                    mode allowed for gimbal following and the profile's modes for vehicle following
@@ -109,6 +111,8 @@ class AppConfig:
     require_signing: bool = False
     lost_timeout_s: float = 3.0
     status_hz: float = 10.0
+    track_list_hz: float = 2.0
+    track_list_max_tracks: int = 8
     follow_settings: object = None
     safety: object = None
 
@@ -174,8 +178,9 @@ class Companion:
             self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
         self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
                                        resolution=(camera.width, camera.height), heartbeat_type=config.heartbeat_type)
-        self.reporter = CameraReporter(self.identity)
-        rates = ReportRates(image_status_hz=config.status_hz)
+        rates = ReportRates(image_status_hz=config.status_hz, track_list_hz=config.track_list_hz,
+                            track_list_max_tracks=config.track_list_max_tracks)
+        self.reporter = CameraReporter(self.identity, max_tracks=rates.track_list_max_tracks)
         self.schedule = MessageSchedule(rates.intervals())
         self.signing = None
         if config.signing_key:
@@ -190,7 +195,17 @@ class Companion:
         )
         self.selection = TargetSelection(lost_timeout_s=config.lost_timeout_s)
         from mav.camera_protocol import OperatorNotices
+        from mav.clock import RunClock
         from mav.follow import FollowSession
+        from mav.streams import StreamRequestConfig, StreamRequests
+
+        self.clock = RunClock(replay=config.replay)
+        # live only: ask the autopilot for the streams CMC and geolocation need, and check them
+        self.streams = None if config.replay else StreamRequests(
+            StreamRequestConfig(), tuple(config.autopilot), sources={tuple(config.gimbal)}, mav=self.reporter.mav)
+        self._prev_target_state = None
+        self._stopped_by_operator = False
+        self._detector_errors = 0
 
         fs = config.follow_settings or FollowSettings()
         self.follow_settings = fs
@@ -326,8 +341,8 @@ class Companion:
                     first_frame_time = frame.time
                 self.process(frame, now=frame.time if self.config.replay else time.time(), arrived=arrived)
         finally:
-            self._now = self._clock_now()
-            self.follower.stop("shutdown", self._now, self._vehicle_hb, self._boot_ms(self._now))
+            self._now = self.clock.unix()
+            self.follower.stop("shutdown", self.clock.now(), self._vehicle_hb, self._boot_ms())
             self.stats.wall_s = time.perf_counter() - started
             summary = self.summary()
             self._close_outputs(summary)
@@ -341,13 +356,15 @@ class Companion:
                     return frame
                 self._pump(time.time())  # keep MAVLink served while the camera is silent
                 self._send_due(time.time())
-                self.follower.tick(time.time(), self._vehicle_hb, self._boot_ms(time.time()))
+                self.follower.tick(self.clock.now(), self._vehicle_hb, self._boot_ms())
         return self.source.read()
 
     def process(self, frame, now: float, arrived: float | None = None) -> list[Track]:
         """One frame through the whole pipeline (module docstring, steps 1-7)."""
         arrived = time.perf_counter() if arrived is None else arrived
         self._now = now
+        if self.config.replay:
+            self.clock.advance(now)
         self._pump(now)                                                          # 1
         if (frame.width, frame.height) == self._image_size:
             self._update_latency(frame)
@@ -367,6 +384,7 @@ class Companion:
         self._lost = self.tracker.lost_tracks()
         self._frame_index = frame.index
         status = self.selection.status(self._tracks, self._lost, now)            # 5
+        self._notify(status, now)
         report, fix = self._report(status, frame.time)
         self._send_due(now, report)
         self._follow(status, fix, now)                                           # 6
@@ -391,7 +409,7 @@ class Companion:
                 self._pending_msg = msg  # recorded after this frame: keep it for a later one
                 break
             self._on_message(msg, now)
-        for ack in self.commands.tick(now):
+        for ack in self.commands.tick(self.clock.now()):
             self._send(ack, now)
 
     def _on_message(self, msg, now: float) -> None:
@@ -401,21 +419,30 @@ class Companion:
             return
         self.store.handle(msg)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.streams is not None:
+            self.streams.observe(msg, self.clock.now())
+            if mtype == "TIMESYNC":
+                from mav.timesync import timesync_reply
+
+                reply = timesync_reply(int(msg.tc1), int(msg.ts1), self.clock.unix())
+                if reply is not None and src != (self.config.sysid, self.config.compid):
+                    self._send(self.reporter.mav.timesync_encode(**reply), now)
         if self.config.follow != "off":
             from mav.follow import gimbal_takeover
 
             who = gimbal_takeover(msg, (self.config.sysid, self.config.compid), tuple(self.config.autopilot))
             if who is not None and (self.follower.gimbal_started or self.follower.vehicle_started):
                 self._follow_suspended = True    # until the operator selects again
-                self.follower.stop(f"gimbal taken by {who}", now, self._vehicle_hb, self._boot_ms(now), gimbal_taken=True)
+                self.follower.stop(f"gimbal taken by {who}", self.clock.now(), self._vehicle_hb, self._boot_ms(),
+                                   gimbal_taken=True)
                 self.gimbal_controller.reset()
         if mtype == "HEARTBEAT" and src == tuple(self.config.autopilot):
             from mav.follow import VehicleHeartbeat
 
             self._vehicle_hb = VehicleHeartbeat.from_msg(msg, now)
-            self.commands.handle(msg, now)   # the autopilot first heard: CAMERA_INFORMATION is pushed
+            self.commands.handle(msg, self.clock.now())   # the autopilot first heard: CAMERA_INFORMATION is pushed
         elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            for out in self.commands.handle(msg, now):
+            for out in self.commands.handle(msg, self.clock.now()):
                 self._send(out, now)
             for event in self.commands.events():
                 self._on_event(event, now)
@@ -424,8 +451,9 @@ class Companion:
         from mav.commands import Stop
 
         if isinstance(event, Stop):
+            self._stopped_by_operator = True
             self.selection.release("stopped by the operator")
-            self.follower.stop("stopped by the operator", now, self._vehicle_hb, self._boot_ms(now))
+            self.follower.stop("stopped by the operator", self.clock.now(), self._vehicle_hb, self._boot_ms())
             self.gimbal_controller.reset()
             self.stats.selection_events.append({"time": now, "frame": self._frame_index, "event": "stop"})
 
@@ -499,11 +527,18 @@ class Companion:
         from mav.camera_protocol import TrackEntry
         from mav.timesync import timesync_request
 
-        if not self.config.replay and now - self._last_timesync >= 1.0:
+        tick = self.clock.now()
+        if self.streams is not None:
+            cmds, reports = self.streams.tick(tick)
+            for m in cmds:
+                self._send(m, now)
+            for text in reports:
+                self.notices.notify(text.split()[0], text, now)
+        if not self.config.replay and tick - self._last_timesync >= 1.0:
             # TIMESYNC round trips give the store the autopilot clock where SYSTEM_TIME is absent
-            self._last_timesync = now
-            self._send(self.reporter.mav.timesync_encode(**timesync_request(now)), now)
-        due = self.schedule.due(now)
+            self._last_timesync = tick
+            self._send(self.reporter.mav.timesync_encode(**timesync_request(self.clock.unix())), now)
+        due = self.schedule.due(tick)
         if not due:
             return
         sel = self.selection.selected_id
@@ -511,7 +546,7 @@ class Companion:
                               "tracking" if t.state == TrackState.TRACKED else "coasting", t.track_id == sel)
                    for t in self._tracks + self._lost]
         msgs = self.reporter.messages_for(due, report=report, tracks=entries, frame=self._frame_index,
-                                          time_usec=int(now * 1e6), time_boot_ms=int(now * 1000) & 0xFFFFFFFF)
+                                          time_usec=int(now * 1e6), time_boot_ms=self.clock.boot_ms())
         for m in msgs:
             self._send(m, now)
 
@@ -535,12 +570,30 @@ class Companion:
     def _statustext(self, severity: int, text: str) -> None:
         self._send(self.reporter.statustext(severity, text), self._now)
 
-    def _clock_now(self) -> float:
-        return self._now if self.config.replay else time.time()
+    def _boot_ms(self) -> int:
+        """time_boot_ms of what we send: since the companion's boot (mav.clock), not UNIX time."""
+        return self.clock.boot_ms()
 
-    @staticmethod
-    def _boot_ms(now: float) -> int:
-        return int(now * 1000) & 0xFFFFFFFF
+    def _notify(self, status, now: float) -> None:
+        """STATUSTEXT on the operator's screen for target lost, telemetry stale, detector failing."""
+        state, prev = status.state, self._prev_target_state
+        self._prev_target_state = state
+        if state == TargetState.TRACKING:
+            self.notices.clear("target lost")
+        elif prev == TargetState.COASTING and state == TargetState.IDLE and not self._stopped_by_operator:
+            self.notices.notify("target lost", "target lost", now)
+        self._stopped_by_operator = False
+        last_att = self.store.attitude.last_time()
+        if last_att is not None and now - last_att > self.gate.config.telemetry_timeout_s:
+            self.notices.notify("telemetry stale", "telemetry stale", now)
+        elif last_att is not None:
+            self.notices.clear("telemetry stale")
+        errors = int(getattr(self.detector, "errors", 0) or 0)
+        if errors > self._detector_errors:
+            self.notices.notify("detector failing", "detector failing", now, severity=3)   # MAV_SEVERITY_ERROR
+        else:
+            self.notices.clear("detector failing")
+        self._detector_errors = errors
 
     def _encoder(self, as_ids):
         if as_ids:
@@ -560,8 +613,8 @@ class Companion:
         seen = self._last_seen_target if status.state != TargetState.IDLE else None
         decision = self.gate.check(GateInputs(not self._follow_suspended, link_ok, self._vehicle_hb, last_att, seen), now)
         self.stats.follow[decision.reason.name] += 1
-        boot_ms = self._boot_ms(now)
-        if not follower.apply(decision, now, self._vehicle_hb, boot_ms):
+        boot_ms = self._boot_ms()
+        if not follower.apply(decision, self.clock.now(), self._vehicle_hb, boot_ms):
             self.gimbal_controller.reset()
             return
         t = status.track
@@ -576,7 +629,7 @@ class Companion:
                 return
             centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
             pitch_rate, yaw_rate = self.gimbal_controller.rates(centre, c.fx, c.fy, c.cx, c.cy,
-                                                                pose.camera_rotation(c), now)
+                                                                pose.camera_rotation(c), self.clock.now())
             follower.gimbal(GimbalRateCommand(pitch_rate, yaw_rate), now)
         elif fix is not None and self.store.home is not None:
             if decision.output == "beacon":            # the autopilot flies to the beacon itself

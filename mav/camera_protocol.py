@@ -26,6 +26,11 @@ CAMERA_TRACKING_IMAGE_STATUS (275)
     2.4.50's CAMERA_TRACKING_STATUS_FLAGS is a *bitmask* enum defining IDLE 0, ACTIVE 1, ERROR 2,
     MTI 4 (wip) and COASTING 8 (wip: "target is obscured and is being predicted"), so COASTING is
     an extra bit on top of ACTIVE, not a value of its own. ERROR 2 when the tracker failed.
+    Choice kept deliberately: MAVProxy's camtrack module (mavproxy_camtrack/__init__.py,
+    CamTrackModule.handle_camera_tracking_image_status) moves its box only when
+    ``tracking_status == CAMERA_TRACKING_STATUS_FLAGS_ACTIVE`` exactly, so while the target coasts
+    (9) its box stays frozen where it was last matched — a visible "lost, predicting" cue; a
+    client testing the ACTIVE bit (QGroundControl, this project's tests) keeps drawing it.
     ``tracking_mode`` RECTANGLE 2 (also when the operator selected by a point: we track a box),
     NONE 0 when idle. ``target_data`` IN_STATUS 4 when a rectangle is given, else 0.
     ``rec_*`` the selected box normalised by the image size and clipped to [0, 1];
@@ -41,7 +46,9 @@ Track list — DEBUG_FLOAT_ARRAY (350), chosen because ``mavlogdump.py`` and eve
     name        ``"DMT_TRK"``
     array_id    frame counter modulo 65536 (all chunks of one frame share it)
     time_usec   the frame's time, µs (UNIX or boot, whatever the app passes)
-    data[0]     total number of tracks in this frame (all chunks)
+    data[0]     number of tracks in this frame's list (all chunks): at most
+                ``ReportRates.track_list_max_tracks``, the operator's selection first, then the
+                others by score
     data[1]     index of this chunk's first track within the frame's list (0, 8, 16, ...)
     data[2+7k:] track k of this chunk, 7 floats each, up to 8 tracks per message:
                 ``id, cx, cy, w, h, score, flags`` — centre and size normalised by the image
@@ -51,7 +58,16 @@ Track list — DEBUG_FLOAT_ARRAY (350), chosen because ``mavlogdump.py`` and eve
     ==========  ===============================================================================
 
     Track ids travel as float32: exact up to 2**24. A frame with no tracks sends one message
-    with ``data[0] = 0``. Decode::
+    with ``data[0] = 0``.
+
+    Radio budget: one DEBUG_FLOAT_ARRAY is 252 payload bytes + 10 header + 2 CRC = 264 bytes on an
+    unsigned MAVLink 2 link (+13 signed; its unused NaN slots are not zero bytes, so payload
+    truncation does not shorten it). The defaults — at most 8 tracks (one message) at 2 Hz — cost
+    528 B/s ≈ 5.3 kbit/s with 8N1 framing, about 9 % of a 57.6 kbit/s telemetry radio; the old 40
+    tracks at 5 Hz (5 messages × 5 Hz) needed 6.6 kB/s, more than the whole radio. A ground station raises the rate with
+    MAV_CMD_SET_MESSAGE_INTERVAL(350, µs) or asks for one list with MAV_CMD_REQUEST_MESSAGE(350);
+    ``--config``'s ``track_list_hz`` / ``track_list_max_tracks`` change the defaults for a faster link.
+    Decode::
 
         mavlogdump.py --types DEBUG_FLOAT_ARRAY companion.tlog
         python -m pymavlink.tools.mavlogdump --types DEBUG_FLOAT_ARRAY --format json companion.tlog
@@ -268,19 +284,23 @@ class ReportRates:
     heartbeat_hz     HEARTBEAT (the MAVLink heartbeat protocol expects 1 Hz)
     image_status_hz  CAMERA_TRACKING_IMAGE_STATUS (275); ≥ 10 Hz for a smooth GCS overlay
     geo_status_hz    CAMERA_TRACKING_GEO_STATUS (276)
-    track_list_hz    the DEBUG_FLOAT_ARRAY track list
+    track_list_hz    the DEBUG_FLOAT_ARRAY track list (2 Hz: the radio budget in the module docstring)
+    track_list_max_tracks  tracks per list (8 = one message); the selection always included
     """
 
     heartbeat_hz: float = 1.0
     image_status_hz: float = 10.0
     geo_status_hz: float = 5.0
-    track_list_hz: float = 5.0
+    track_list_hz: float = 2.0
+    track_list_max_tracks: int = TRACKS_PER_MESSAGE
 
     def __post_init__(self) -> None:
         for name in ("heartbeat_hz", "image_status_hz", "geo_status_hz", "track_list_hz"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 1000):
                 raise ValueError(f"ReportRates.{name} must be a number in 0..1000 Hz, got {v!r}")
+        if not (isinstance(self.track_list_max_tracks, int) and 1 <= self.track_list_max_tracks <= 1024):
+            raise ValueError(f"ReportRates.track_list_max_tracks must be an integer in 1..1024, got {self.track_list_max_tracks!r}")
 
     def intervals(self) -> dict[int, float | None]:
         """msg id -> default interval (s), None = disabled."""
@@ -384,8 +404,9 @@ class CameraReporter:
     them packs them with its own source ids, which must be ``identity.sysid`` / ``compid``.
     """
 
-    def __init__(self, identity: CameraIdentity = CameraIdentity()) -> None:
+    def __init__(self, identity: CameraIdentity = CameraIdentity(), max_tracks: int | None = None) -> None:
         self.identity = identity
+        self.max_tracks = max_tracks          # None = every track (track_list); the app passes the budget
         self.mav = mavlink.MAVLink(None, srcSystem=identity.sysid, srcComponent=identity.compid)
 
     # -- identity ---------------------------------------------------------------------------------
@@ -470,6 +491,11 @@ class CameraReporter:
         w, h = (float(v) for v in image_size)
         if not (w > 0 and h > 0):
             raise ValueError(f"track_list: image_size must be positive (width, height), got {image_size!r}")
+        if self.max_tracks is not None and len(tracks) > self.max_tracks:
+            def rank(t):
+                return (not t.selected, -(t.score if math.isfinite(t.score) else -math.inf))
+
+            tracks = sorted(tracks, key=rank)[:self.max_tracks]
         n = len(tracks)
         msgs = []
         for start in range(0, max(n, 1), TRACKS_PER_MESSAGE):

@@ -61,7 +61,7 @@ def test_demo_tlog_reads_with_mavlogdump(demo):
     assert types["HEARTBEAT"] >= 4                                   # 5 s at 1 Hz
     assert types["CAMERA_TRACKING_IMAGE_STATUS"] >= 45               # 10 Hz
     assert types["CAMERA_TRACKING_GEO_STATUS"] >= 20
-    assert types["DEBUG_FLOAT_ARRAY"] >= 25
+    assert types["DEBUG_FLOAT_ARRAY"] >= 9                          # 2 Hz, one message: the radio budget
     assert "BAD_DATA" not in types
     acks = [(m["data"]["command"], m["data"]["result"]) for m in msgs if m["meta"]["type"] == "COMMAND_ACK"]
     assert acks == [(2004, 0), (2010, 0)]

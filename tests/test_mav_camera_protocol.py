@@ -149,7 +149,7 @@ def test_schedule_defaults_on_the_run_clock():
         t = round(t + 0.01, 6)
     assert counts[0] == 10                       # HEARTBEAT 1 Hz
     assert counts[275] == 100                    # 10 Hz
-    assert counts[276] == 50 and counts[TRACK_LIST_MSG_ID] == 50
+    assert counts[276] == 50 and counts[TRACK_LIST_MSG_ID] == 20     # 2 Hz: the radio budget
 
 
 def test_schedule_set_interval_semantics_and_request():
@@ -213,3 +213,25 @@ def test_mavlogdump_decodes_a_tlog_of_outgoing_messages(rep, tmp_path):
     while (m := back.recv_msg()) is not None:
         got.append(m)
     assert decode_track_list(got)[9][0].track_id == 3
+
+
+def test_track_list_fits_a_57k6_radio_by_default():
+    """40 tracks: the default list is one DEBUG_FLOAT_ARRAY (≤ 8 tracks, the selection kept even
+    with the lowest score) at 2 Hz — under 10 % of a 57.6 kbit/s radio (8N1: 5760 B/s), where
+    every track at 5 Hz took more than the whole radio."""
+    from mav.camera_protocol import ReportRates
+
+    rates = ReportRates()
+    rep = CameraReporter(max_tracks=rates.track_list_max_tracks)
+    tracks = [TrackEntry(k + 1, (10.0 * k, 10.0, 10.0 * k + 20, 40.0), score=0.9 - 0.01 * k, selected=(k == 39))
+              for k in range(40)]
+    msgs = rep.track_list(tracks, (W, H), frame=7)
+    wire_bytes = sum(len(m.pack(rep.mav)) for m in msgs)
+    assert len(msgs) == 1 and wire_bytes == 264
+    per_s = wire_bytes * rates.track_list_hz
+    assert per_s <= 0.10 * 57600 / 10, per_s
+    everything = sum(len(m.pack(rep.mav)) for m in CameraReporter().track_list(tracks, (W, H), frame=7)) * 5.0
+    assert everything > 57600 / 10                                   # the old default: beyond the radio
+    decoded = decode_track_list([wire(m, rep.mav) for m in msgs])[7]
+    assert [t.track_id for t in decoded][:1] == [40] and decoded[0].selected       # the selection first
+    assert [t.track_id for t in decoded][1:] == list(range(1, 8))                   # then by score
