@@ -33,12 +33,12 @@ from dmtrack import Tracker, load_tracker_config
 from dmtrack.geometry.camera import CameraModel
 from dmtrack.geometry.cmc import make_cmc_source
 from dmtrack.geometry.geodetic import ned_to_geodetic
-from dmtrack.geometry.geolocate import geolocate_box
-from dmtrack.types import Detections, Track, TrackState
+from dmtrack.types import Track, TrackState
 
 from companion.outputs import json_default
 from companion.follow import GimbalFollowConfig, VehicleFollowConfig, follow_velocity, gimbal_rates
-from companion.selection import TargetSelection, TargetState
+from companion.pipeline import FramePipeline, FrameResult, PoseOnce
+from companion.target import Target, TargetConfig, TargetState, TargetStatus
 
 log = logging.getLogger(__name__)
 
@@ -74,8 +74,12 @@ class AppConfig:
     beacon_sysid   sysid of the follow beacon (ArduPilot FOLL_SYSID)
     signing_key    MAVLink 2 signing key file (32 raw bytes or 64 hex characters); never logged
     require_signing  drop unsigned commands
+    coast_timeout_s  the target is reported COASTING this long after its last match, then ERROR
     lost_timeout_s the selection is released after its target has been lost this long
+    max_target_speed_m_s  bound of the target velocity reported and fed to following
     status_hz      CAMERA_TRACKING_IMAGE_STATUS rate
+    loop           live mode on a file: start again at its end
+    hfov_deg       without --camera: the horizontal field of view of the assumed camera
     """
 
     video: str | None = None
@@ -100,8 +104,12 @@ class AppConfig:
     signing_key: str | None = None
     telemetry: object = None   # mav.telemetry.TelemetryConfig (--config's telemetry: section); None: defaults
     require_signing: bool = False
-    lost_timeout_s: float = 3.0
+    coast_timeout_s: float = 2.0
+    lost_timeout_s: float = 10.0
+    max_target_speed_m_s: float = 50.0
     status_hz: float = 10.0
+    loop: bool = False
+    hfov_deg: float = 60.0
 
     def __post_init__(self) -> None:
         if self.follow not in FOLLOW_MODES:
@@ -111,6 +119,13 @@ class AppConfig:
         if self.latency is not None and self.latency != "auto" and not (
                 isinstance(self.latency, (int, float)) and math.isfinite(self.latency) and 0 <= self.latency < 1.0):
             raise ValueError(f"latency must be 'auto' or seconds in [0, 1), got {self.latency!r}")
+        if not (isinstance(self.hfov_deg, (int, float)) and 1 <= self.hfov_deg <= 179):
+            raise ValueError(f"hfov_deg must be degrees in [1, 179], got {self.hfov_deg!r}")
+        self.target_config()  # validates coast/lost timeouts and the speed bound
+
+    def target_config(self) -> TargetConfig:
+        return TargetConfig(coast_timeout_s=min(self.coast_timeout_s, self.lost_timeout_s),
+                            lost_timeout_s=self.lost_timeout_s, max_target_speed_m_s=self.max_target_speed_m_s)
 
     @property
     def replay(self) -> bool:
@@ -150,16 +165,32 @@ class Companion:
         self.source = source
         self.detector = detector
         self.link = link
+        # Without camera.yaml the camera is assumed (app_cli.assumed_camera): its mount is unknown,
+        # so telemetry can neither compensate camera motion nor geolocate, and following is off.
+        self.geometry = config.camera is not None
         self.latency, auto_latency = self._latency()
         tracker_cfg = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
         self.tracker = Tracker(tracker_cfg)
         tel = config.telemetry or TelemetryConfig()
+        if not config.replay:
+            # frames are stamped on this computer's clock: an autopilot UNIX clock that disagrees
+            # with it (no GPS time yet, boot-relative, a log played as a live link) is mapped on
+            # the receive clock (mav.timesync, frames_on_receive_clock)
+            tel = replace(tel, time=replace(tel.time, frames_on_receive_clock=True))
         self.store = TelemetryStore(replace(tel, autopilot=tuple(config.autopilot), gimbal=tuple(config.gimbal)))
-        self.cmc = make_cmc_source(config.cmc, pose_provider=self.store.pose_at, camera=camera, latency_s=self.latency)
+        self.poses = PoseOnce(self.store.pose_at)
+        cmc_name = config.cmc
+        if not self.geometry and cmc_name == "auto":
+            cmc_name = "image"
+        self.cmc = make_cmc_source(cmc_name, pose_provider=self.poses if self.geometry else None, camera=camera,
+                                   latency_s=self.latency)
+        self.pipeline = FramePipeline(self.tracker, camera, self.cmc, detector=detector,
+                                      poses=self.poses if self.geometry else None, latency_s=self.latency,
+                                      global_position=self._global_position)
         self.latency_estimator = None
         self._latency_adopted = False
         self._latency_queue: deque = deque(maxlen=64)  # frames waiting for telemetry newer than them
-        if auto_latency:
+        if auto_latency and self.geometry:
             from dmtrack.geometry.latency import LatencyEstimator
 
             self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
@@ -179,28 +210,31 @@ class Companion:
                           require_signed=config.require_signing),
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
         )
-        self.selection = TargetSelection(lost_timeout_s=config.lost_timeout_s)
+        self.target = Target(config.target_config())
         self.follow_encoder = FollowEncoder(FollowConfig(autopilot_sysid=config.autopilot[0],
                                                          autopilot_compid=config.autopilot[1],
                                                          beacon_sysid=config.beacon_sysid))
         # Gimbal following needs an armed vehicle in any mode; vehicle following GUIDED (4) or FOLLOW (23).
+        # The target's own coast / lost timers decide whether it may be followed (GateInputs.target_state).
         self.gate = SafetyGate(SafetyConfig(allowed_modes=None if config.follow == "gimbal" else (4, 23),
-                                            require_armed=True, target_lost_timeout_s=1.0))
+                                            require_armed=True))
         self.stats = RunStats()
-        self._tracks: list[Track] = []
-        self._lost: list[Track] = []
-        self._frame_index = 0
+        self._result = FrameResult(0, None, [], [])
         self._image_size = (camera.width, camera.height)
         self._vehicle_hb = None
-        self._last_seen_target: float | None = None
-        self._last_geo: tuple[float, np.ndarray] | None = None
-        self._target_vel = np.full(3, np.nan)
         self._pending_msg = None
+        self._last_now: float | None = None
         self._last_timesync = -math.inf
         self._tlog = None
         self._tracks_out = None
         self._video_out = None
         self._out = Path(config.out) if config.out else None
+        if not self.geometry and config.follow != "off":
+            log.warning("follow %s: off until a camera.yaml gives the camera's mount (--camera)", config.follow)
+
+    @property
+    def _frame_index(self) -> int:
+        return self._result.index
 
     # -- setup ------------------------------------------------------------------------------------
     def _latency(self) -> tuple[float, bool]:
@@ -264,9 +298,7 @@ class Companion:
         log.info("frame %d: capture latency %.1f ms (%s%s)", frame_index, 1000 * value,
                  "" if est.observable else "provisional, ", est.describe())
         self.latency = float(value)
-        for source in (self.cmc, getattr(self.cmc, "telemetry", None)):
-            if source is not None and hasattr(source, "latency_s"):
-                source.latency_s = self.latency
+        self.pipeline.set_latency(self.latency)
 
     def _open_outputs(self) -> None:
         from dmtrack.formats.mot import MotResultWriter
@@ -322,35 +354,36 @@ class Companion:
         """One frame through the whole pipeline (module docstring, steps 1-7)."""
         arrived = time.perf_counter() if arrived is None else arrived
         self._pump(now)                                                          # 1
-        if (frame.width, frame.height) == self._image_size:
+        measurable = (frame.width, frame.height) == self._image_size
+        if measurable:
             self._update_latency(frame)
-            H, source = self.cmc.motion_for_frame(frame.index, frame.time, frame.gray)  # 2
-            dets = self.detector.detect(frame, camera_motion=H)                      # 3
-            if self.camera.has_distortion and len(dets) and getattr(self.detector, "pixels", "image") == "image":
-                dets = _undistort(dets, self.camera)  # tracking and geometry work in undistorted pixels
         else:
             # A frame of another size cannot be measured against this camera model: it counts as a
-            # frame in which nothing was seen, so tracks coast (and the selection goes COASTING,
-            # then IDLE) while heartbeats and reports go on.
+            # frame in which nothing was seen, so tracks coast (and the target goes COASTING, then
+            # ERROR) while heartbeats and reports go on.
             self._wrong_size(frame)
-            H, source, dets = None, "none", Detections.empty()
-        self.stats.cmc_sources[source] += 1
-        self.stats.detections += len(dets)
-        self._tracks = self.tracker.update(dets, frame_time=frame.time, camera_motion=H)  # 4
-        self._lost = self.tracker.lost_tracks()
-        self._frame_index = frame.index
-        status = self.selection.status(self._tracks, self._lost, now)            # 5
-        report, fix = self._report(status, frame.time)
+        result = self.pipeline.step(frame.index, frame.time, frame=frame, measurable=measurable)   # 2-4
+        self._result = result
+        self.stats.cmc_sources[result.cmc_source] += 1
+        self.stats.detections += result.detections
+        locate = self.pipeline.locate(result) if self.geometry else None
+        status = self.target.update(result.tracks, result.lost, now, camera_motion=result.camera_motion,
+                                    locate=locate)                               # 5
+        if status.reacquired:
+            self.stats.selection_events.append({"time": now, "frame": frame.index, "event": "reacquired",
+                                                "selected": self.target.selected_id})
+        report = self._report(status)
         self._send_due(now, report)
-        self._follow(status, fix, now)                                           # 6
+        self._follow(status, now)                                                # 6
         self._write_outputs(frame, status)                                       # 7
-        self.stats.frames += (frame.width, frame.height) == self._image_size  # others count as dropped
+        self.stats.frames += measurable  # others count as dropped
         self.stats.latency_ms.append(1000 * (time.perf_counter() - arrived))
-        return self._tracks
+        return result.tracks
 
     # -- MAVLink in -------------------------------------------------------------------------------
     def _pump(self, now: float) -> None:
         """Handle the messages due by `now`: all available (live) or those recorded up to now (replay)."""
+        self._last_now = now
         if self.link is None:
             return
         if self.signing is not None and self.link.mav is not None:
@@ -388,23 +421,20 @@ class Companion:
         from mav.commands import Stop
 
         if isinstance(event, Stop):
-            self.selection.release("stopped by the operator")
+            self.target.release("stopped by the operator")
             self.stats.selection_events.append({"time": now, "frame": self._frame_index, "event": "stop"})
 
     def _resolve(self, select):
-        """CommandHandler resolver: a selection against the tracks of the latest frame."""
+        """CommandHandler resolver: a selection against the tracks of the latest frame, matched
+        in the displayed image (the space of the ground station's click)."""
         from mav.commands import Reason, Resolution
 
         if self._frame_index == 0:
             return Resolution.FAILED, Reason.NOT_READY
-        tracks = self._tracks + self._lost
-        w, h = self._image_size
-        if select.kind == "point":
-            chosen = self.selection.select_point(tracks, select.x, select.y, select.radius, w, h)
-        elif select.kind == "rect":
-            chosen = self.selection.select_rect(tracks, select.x1, select.y1, select.x2, select.y2, w, h)
-        else:
-            chosen = self.selection.select_id(tracks, int(select.track_id))
+        r = self._result
+        tracks = r.tracks + r.lost
+        chosen = self.target.select(select, tracks, [r.display[t.track_id] for t in tracks], self._image_size,
+                                    now=self._last_now)
         self.stats.selection_events.append({"frame": self._frame_index, "event": select.kind,
                                             "selected": chosen})
         if chosen is None:
@@ -413,38 +443,25 @@ class Companion:
         return Resolution.SELECTED
 
     # -- MAVLink out ------------------------------------------------------------------------------
-    def _report(self, status, frame_time: float):
-        """TargetReport (with its geolocation) for the selected target, and the ground fix."""
+    def _report(self, status: TargetStatus):
+        """TargetReport (with its geolocation) for the selected target; None when IDLE."""
         from mav.camera_protocol import GeoFix, TargetReport
 
         if status.state == TargetState.IDLE:
-            return None, None
-        t = status.track
-        if status.state == TargetState.TRACKING:
-            self._last_seen_target = frame_time
-        fix, geo = self._geolocate(t, frame_time), None
+            return None
+        if status.track is None:   # ERROR: lost, searching
+            return TargetReport(self.target.selected_id or 0, (math.nan,) * 4, self._image_size, state="error")
+        fix, geo = status.fix, None
         if fix is not None and self.store.home is not None:
             lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
             geo = GeoFix(float(lat), float(lon), float(alt), h_acc_m=fix.h_accuracy,
-                         vel_ned=tuple(float(v) for v in self._target_vel), dist_m=fix.slant_range)
-        xyxy = _distort_box(t.xyxy, self.camera)
-        report = TargetReport(t.track_id, tuple(float(v) for v in xyxy), self._image_size,
-                              state=status.state.value, geo=geo)
-        return report, fix
-
-    def _geolocate(self, track: Track, frame_time: float):
-        pose = self.store.pose_at(frame_time - self.latency)
-        if pose is None or pose.position_ned is None or not pose.height_agl:
-            return None
-        position = self._global_position(pose)
-        fix = geolocate_box(self.camera, track.xyxy, position, pose.camera_rotation(self.camera), pose.height_agl,
-                            pixel_sigma=float(max(np.mean(track.sigma), 1.0)))
-        if fix is not None:  # target velocity: smoothed finite difference of the fixes
-            if self._last_geo is not None and frame_time > self._last_geo[0]:
-                v = (fix.position_ned - self._last_geo[1]) / (frame_time - self._last_geo[0])
-                self._target_vel = v if not np.all(np.isfinite(self._target_vel)) else 0.8 * self._target_vel + 0.2 * v
-            self._last_geo = (frame_time, fix.position_ned)
-        return fix
+                         vel_ned=tuple(float(v) for v in status.velocity), dist_m=fix.slant_range)
+        t = status.track
+        xyxy = self._result.display.get(t.track_id)
+        if xyxy is None:   # the target's own prediction, after the tracker dropped its id
+            xyxy = self.pipeline.display_box(t.xyxy)
+        return TargetReport(t.track_id, tuple(float(v) for v in xyxy), self._image_size,
+                            state=status.state.value, geo=geo)
 
     def _global_position(self, pose) -> np.ndarray:
         """The vehicle position in NED around the store's home (its first global fix), where the
@@ -467,10 +484,11 @@ class Companion:
         due = self.schedule.due(now)
         if not due:
             return
-        sel = self.selection.selected_id
-        entries = [TrackEntry(t.track_id, tuple(float(v) for v in _distort_box(t.xyxy, self.camera)), t.score,
+        sel = self.target.selected_id
+        r = self._result
+        entries = [TrackEntry(t.track_id, tuple(float(v) for v in r.display[t.track_id]), t.score,
                               "tracking" if t.state == TrackState.TRACKED else "coasting", t.track_id == sel)
-                   for t in self._tracks + self._lost]
+                   for t in r.tracks + r.lost]
         msgs = self.reporter.messages_for(due, report=report, tracks=entries, frame=self._frame_index,
                                           time_usec=int(now * 1e6), time_boot_ms=int(now * 1000) & 0xFFFFFFFF)
         for m in msgs:
@@ -495,47 +513,50 @@ class Companion:
         return self.reporter.mav
 
     # -- following --------------------------------------------------------------------------------
-    def _follow(self, status, fix, now: float) -> None:
+    def _follow(self, status: TargetStatus, now: float) -> None:
         from mav.follow import FollowBeacon, GateInputs, GimbalRateCommand, VelocitySetpoint
 
-        if self.config.follow == "off":
+        if self.config.follow == "off" or not self.geometry:
             return
         last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
         link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
-        seen = self._last_seen_target if status.state != TargetState.IDLE else None
         decision = self.gate.check(GateInputs(self.config.follow != "off", link_ok, self._vehicle_hb,
-                                              last_att, seen), now)
+                                              last_att, status.state.value), now)
         self.stats.follow[decision.reason.name] += 1
         if not decision.allowed:
             return
-        t = status.track
+        t, fix = status.track, status.fix
         if self.config.follow == "gimbal":
             centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
             c = self.camera
             pitch_rate, yaw_rate = gimbal_rates(centre, c.fx, c.fy, c.cx, c.cy, GimbalFollowConfig())
             self._send(self.follow_encoder.gimbal(GimbalRateCommand(pitch_rate, yaw_rate)), now)
         elif fix is not None and self.store.home is not None:
-            pose = self.store.pose_at(now - self.latency)
+            pose = self._result.pose
             lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
-            vel = tuple(float(v) if np.isfinite(v) else math.nan for v in self._target_vel)
+            vel = tuple(float(v) if np.isfinite(v) else math.nan for v in status.velocity)
             boot_ms = int(now * 1000) & 0xFFFFFFFF
             beacon = FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel, time_boot_ms=boot_ms)
             self._send(self.follow_encoder.follow_target(beacon), now,
                        as_ids=(self.config.beacon_sysid, self.follow_encoder.config.beacon_compid))
-            if pose is not None and pose.position_ned is not None and np.all(np.isfinite(self._target_vel)):
-                v = follow_velocity(fix.position_ned, self._target_vel, self._global_position(pose), VehicleFollowConfig())
+            if pose is not None and pose.position_ned is not None and np.all(np.isfinite(status.velocity)):
+                v = follow_velocity(fix.position_ned, status.velocity, self._global_position(pose),
+                                    VehicleFollowConfig())
                 self._send(self.follow_encoder.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms)), now)
 
     # -- outputs ----------------------------------------------------------------------------------
-    def _write_outputs(self, frame, status) -> None:
+    def _write_outputs(self, frame, status: TargetStatus) -> None:
+        r = self._result
         if self._tracks_out is not None:
-            self._tracks_out.write_frame(frame.index, [_distorted(t, self.camera) for t in self._tracks])
+            self._tracks_out.write_frame(frame.index, [r.displayed(t) for t in r.tracks])
         if self._video_out is not None and (frame.width, frame.height) == self._image_size:
-            text = f"frame {frame.index}  tracks {len(self._tracks)}  target: {status.state.value}"
+            text = f"frame {frame.index}  tracks {len(r.tracks)}  target: {status.state.value}"
             if status.track is not None:
                 text += f" #{status.track.track_id}"
-            self._video_out.write(frame.image, [_distorted(t, self.camera) for t in self._tracks],
-                                  [_distorted(t, self.camera) for t in self._lost], self.selection.selected_id, text)
+            if self.target.reacquisitions:
+                text += f"  re-acquired x{self.target.reacquisitions}"
+            self._video_out.write(frame.image, [r.displayed(t) for t in r.tracks],
+                                  [r.displayed(t) for t in r.lost], self.target.selected_id, text)
 
     def summary(self) -> dict:
         lat = np.array(self.stats.latency_ms) if self.stats.latency_ms else np.zeros(1)
@@ -560,6 +581,8 @@ class Companion:
             "detector_errors": int(getattr(self.detector, "errors", 0) or 0),
             "commands": self.commands.summary(),
             "selection_events": s.selection_events,
+            "reacquisitions": self.target.reacquisitions,
+            "camera_assumed": not self.geometry,
             "follow": dict(s.follow),
             "messages_sent": dict(s.messages_sent),
             "messages_received": s.messages_received,
@@ -617,25 +640,3 @@ def _series_offset(glob, local, t: float, max_gap_s: float = 1.0) -> np.ndarray 
 
 def _fps(source) -> float:
     return float(getattr(getattr(source, "source", source), "fps", 0.0) or 0.0)
-
-
-def _undistort(dets, camera: CameraModel):
-    from dmtrack.types import Detections
-
-    corners = dets.xyxy.reshape(-1, 2)
-    und = camera.undistort_pixels(corners).reshape(-1, 4)
-    return Detections(und, dets.scores, dets.classes)
-
-
-def _distort_box(xyxy: np.ndarray, camera: CameraModel) -> np.ndarray:
-    if not camera.has_distortion:
-        return np.asarray(xyxy, float)
-    return camera.distort_pixels(np.asarray(xyxy, float).reshape(2, 2)).reshape(4)
-
-
-def _distorted(track: Track, camera: CameraModel) -> Track:
-    if not camera.has_distortion:
-        return track
-    from dataclasses import replace
-
-    return replace(track, xyxy=_distort_box(track.xyxy, camera))

@@ -43,8 +43,9 @@ NOT_ARMED          ``require_armed`` and HEARTBEAT.base_mode lacks MAV_MODE_FLAG
 WRONG_MODE         ``allowed_modes`` given and HEARTBEAT.custom_mode not in it (ArduCopter GUIDED 4,
                    FOLLOW 23 by default)
 TELEMETRY_STALE    no vehicle pose yet, or the last one older than ``telemetry_timeout_s``
-NO_TARGET          nothing selected / the target was never matched
-TARGET_LOST        the target last matched more than ``target_lost_timeout_s`` ago
+NO_TARGET          nothing selected (target state None or 'idle')
+TARGET_LOST        the target is lost while still selected (state 'error': past its coast timeout,
+                   companion/target.py owns the timers; 'tracking' and 'coasting' pass)
 =================  ==============================================================================
 
 Ages are measured on the run's clock (``now``); a time in the future (clock reset) counts as age 0.
@@ -317,14 +318,15 @@ class GateInputs:
     link_ok            the link has traffic (``MavLink.link_ok``)
     heartbeat          the autopilot's last HEARTBEAT (filter by its sysid/compid before)
     telemetry_time     time of the last vehicle pose used for control
-    target_seen_time   last time the selected target was matched (None = nothing selected)
+    target_state       the selected target's state: 'tracking' | 'coasting' | 'error' | 'idle'
+                       (None = nothing selected), from companion.target.Target
     """
 
     follow_enabled: bool
     link_ok: bool
     heartbeat: VehicleHeartbeat | None
     telemetry_time: float | None
-    target_seen_time: float | None
+    target_state: str | None
 
 
 @dataclass(frozen=True)
@@ -336,19 +338,17 @@ class SafetyConfig:
     require_armed          bool             need MAV_MODE_FLAG_SAFETY_ARMED
     heartbeat_timeout_s    float            autopilot heartbeat older than this = no heartbeat (1 Hz nominal)
     telemetry_timeout_s    float            vehicle pose older than this = stale
-    target_lost_timeout_s  float            target unmatched longer than this = lost (coasting shorter is fine)
     """
 
     allowed_modes: tuple[int, ...] | None = (4, 23)
     require_armed: bool = True
     heartbeat_timeout_s: float = 3.0
     telemetry_timeout_s: float = 0.5
-    target_lost_timeout_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.allowed_modes is not None and not all(isinstance(m, int) and m >= 0 for m in self.allowed_modes):
             raise ValueError(f"SafetyConfig.allowed_modes must be non-negative integers or None, got {self.allowed_modes!r}")
-        for name in ("heartbeat_timeout_s", "telemetry_timeout_s", "target_lost_timeout_s"):
+        for name in ("heartbeat_timeout_s", "telemetry_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SafetyConfig.{name} must be a finite number > 0, got {v!r}")
@@ -409,8 +409,8 @@ class SafetyGate:
         if i.telemetry_time is None or not math.isfinite(i.telemetry_time) or age(i.telemetry_time) > c.telemetry_timeout_s:
             return GateDecision(False, GateReason.TELEMETRY_STALE,
                                 "none" if i.telemetry_time is None else f"{age(i.telemetry_time):.2f} s old")
-        if i.target_seen_time is None or not math.isfinite(i.target_seen_time):
+        if i.target_state in (None, "idle"):
             return GateDecision(False, GateReason.NO_TARGET)
-        if age(i.target_seen_time) > c.target_lost_timeout_s:
-            return GateDecision(False, GateReason.TARGET_LOST, f"unmatched for {age(i.target_seen_time):.2f} s")
+        if i.target_state not in ("tracking", "coasting"):
+            return GateDecision(False, GateReason.TARGET_LOST, f"target state {i.target_state}")
         return GateDecision(True, GateReason.OK)

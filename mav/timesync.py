@@ -30,6 +30,13 @@ cleared and the mapping is rebuilt from the first message of the new epoch (rece
 then refined as soon as SYSTEM_TIME arrives. Smaller backward steps are reordered packets, left to
 the caller to drop.
 
+Frames on the receive clock. A live camera's frames are stamped with this computer's clock, so
+telemetry must be mapped on it too. With ``frames_on_receive_clock`` (the app sets it on a live
+link) an autopilot whose UNIX clock disagrees with the receive clock by more than ``skew_warn_s``
+(no GPS time yet, a boot-relative SYSTEM_TIME, a log played back as a live link) is mapped on the
+receive clock instead — TIMESYNC (our own clock) when there are round trips, else the receive
+estimate — with one warning; an autopilot that agrees keeps its SYSTEM_TIME mapping.
+
 Before any mapping exists in an epoch, ``auto`` waits up to ``mapping_wait_s`` of boot time for a
 SYSTEM_TIME (when no skew is known yet) rather than guess with the receive clock; callers queue
 samples meanwhile (``ready`` is False).
@@ -65,6 +72,8 @@ class TimeSyncConfig:
     max_step_s          float  a mapping change larger than this starts a new generation
     skew_warn_s         float  warn when the autopilot's UNIX clock and the receive clock differ more
     max_timesync_rtt_s  float  TIMESYNC replies with a longer (or negative) round trip are not ours
+    frames_on_receive_clock  bool  frames are stamped on the receive clock: map a disagreeing
+                               autopilot UNIX clock on the receive clock (module docstring)
     """
 
     source: str = "auto"
@@ -76,6 +85,7 @@ class TimeSyncConfig:
     max_step_s: float = 0.05
     skew_warn_s: float = 1.0
     max_timesync_rtt_s: float = 1.0
+    frames_on_receive_clock: bool = False
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -175,6 +185,10 @@ class AutopilotClock:
         if status == "late":
             return status
         if not time_unix_usec:
+            if self.config.frames_on_receive_clock and not self._skew_warned:
+                self._skew_warned = True
+                log.warning("%s clock: SYSTEM_TIME has no UNIX time (time_unix_usec 0: no GPS time yet); "
+                            "telemetry is mapped on the receive clock", self.name)
             return "no_unix"
         self._sys.append(time_unix_usec * 1e-6 - boot_s)
         self._sys_est = statistics.median(self._sys)
@@ -216,14 +230,29 @@ class AutopilotClock:
             self.skew = est["system_time"] - est["receive"]
             if abs(self.skew) > self.config.skew_warn_s and not self._skew_warned:
                 self._skew_warned = True
-                log.warning(
-                    "%s clock: the autopilot's UNIX time (SYSTEM_TIME) and the receive clock differ by %.3f s; "
-                    "frame times must be in the autopilot's UNIX time (or use time source 'receive')",
-                    self.name, self.skew,
-                )
+                if self.config.frames_on_receive_clock:
+                    log.warning(
+                        "%s clock: the autopilot's UNIX time (SYSTEM_TIME) and this computer's clock differ by "
+                        "%.3f s (no GPS time yet, a boot-relative clock, or a log played back); the frames are "
+                        "stamped on this computer's clock, so telemetry is mapped on the receive clock",
+                        self.name, self.skew)
+                else:
+                    log.warning(
+                        "%s clock: the autopilot's UNIX time (SYSTEM_TIME) and the receive clock differ by %.3f s; "
+                        "frame times must be in the autopilot's UNIX time (or use time source 'receive')",
+                        self.name, self.skew,
+                    )
         src = self.config.source
         offset, used = None, None
-        if src == "auto":
+        on_receive = (self.config.frames_on_receive_clock and self.skew is not None
+                      and abs(self.skew) > self.config.skew_warn_s)
+        if src == "auto" and on_receive:
+            # on the receive clock: our own TIMESYNC round trips, else the least-delayed packet
+            if "timesync" in est:
+                offset, used = est["timesync"], "timesync"
+            elif "receive" in est:
+                offset, used = est["receive"], "receive"
+        elif src == "auto":
             if "system_time" in est:
                 offset, used = est["system_time"], "system_time"
             elif "timesync" in est:

@@ -65,7 +65,7 @@ def test_random_commands_through_the_app(msgs):
         app.process(Frame(i), now=100.0 + i / 30)
     for k, msg in enumerate(msgs):
         before = len(sent)
-        selected_before = app.selection.selected_id
+        selected_before = app.target.selected_id
         app._on_message(msg, 101.0 + k * 0.01)
         acks = [m for m in sent[before:] if m.get_type() == "COMMAND_ACK"]
         assert len(acks) <= 1 and all(a.result in ACK_RESULTS for a in acks)
@@ -73,10 +73,10 @@ def test_random_commands_through_the_app(msgs):
         tgt = (msg.target_system, msg.target_component)
         ours = tgt[0] in (0, 1) and tgt[1] in (0, 100) and src != (1, 100)
         if src[0] != 255 or not ours:
-            assert app.selection.selected_id == selected_before            # nobody else selects or releases
+            assert app.target.selected_id == selected_before            # nobody else selects or releases
             assert all(a.result != 0 for a in acks)
         if acks and acks[0].result == 0 and msg.command in SELECTING:
-            assert app.selection.selected_id is not None
+            assert app.target.selected_id is not None
     app.process(Frame(5), now=102.0)
     s = app.summary()["commands"]
     assert s["received"] == len(msgs)

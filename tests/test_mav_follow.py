@@ -122,7 +122,8 @@ def inputs(enabled=True, link=True, hb="fresh", armed=True, mode=GUIDED, telem="
     hb_obj = None if hb is None else VehicleHeartbeat(ARMED if armed else mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode,
                                                      NOW - (0.5 if hb == "fresh" else 10.0))
     t_tel = None if telem is None else NOW - (0.1 if telem == "fresh" else 2.0)
-    t_tgt = None if target is None else NOW - (0.3 if target == "fresh" else 5.0)
+    # the target's state comes from companion.target.Target, which owns the coast / lost timers
+    t_tgt = None if target is None else {"fresh": "tracking", "coasting": "coasting", "stale": "error"}[target]
     return GateInputs(enabled, link, hb_obj, t_tel, t_tgt)
 
 
@@ -141,13 +142,13 @@ def expected(enabled, link, hb, armed, mode, telem, target):
         return GateReason.TELEMETRY_STALE
     if target is None:
         return GateReason.NO_TARGET
-    if target != "fresh":
+    if target == "stale":
         return GateReason.TARGET_LOST
     return GateReason.OK
 
 
 TABLE = list(itertools.product([True, False], [True, False], ["fresh", "stale", None], [True, False],
-                               [GUIDED, FOLLOW, LOITER], ["fresh", "stale", None], ["fresh", "stale", None]))
+                               [GUIDED, FOLLOW, LOITER], ["fresh", "stale", None], ["fresh", "coasting", "stale", None]))
 
 
 def test_gate_truth_table():
@@ -159,23 +160,22 @@ def test_gate_truth_table():
         assert d.reason == want, row
         assert d.allowed == (want is GateReason.OK)
         allowed += d.allowed
-    assert allowed == 2                                      # GUIDED or FOLLOW with everything fresh
+    assert allowed == 4                                      # GUIDED or FOLLOW, everything fresh, target tracked or coasting
 
 
 @pytest.mark.parametrize("field, value, reason", [
     ("heartbeat_timeout_s", 3.0, GateReason.NO_HEARTBEAT),
     ("telemetry_timeout_s", 0.5, GateReason.TELEMETRY_STALE),
-    ("target_lost_timeout_s", 1.0, GateReason.TARGET_LOST),
 ])
 def test_gate_timeouts_are_inclusive_boundaries(field, value, reason):
     gate = SafetyGate(SafetyConfig(**{field: value}))
     hb = VehicleHeartbeat(ARMED, GUIDED, NOW)
-    times = {"heartbeat_timeout_s": "hb", "telemetry_timeout_s": "tel", "target_lost_timeout_s": "tgt"}[field]
+    times = {"heartbeat_timeout_s": "hb", "telemetry_timeout_s": "tel"}[field]
 
     def at(age):
         return GateInputs(True, True,
                           VehicleHeartbeat(ARMED, GUIDED, NOW - age) if times == "hb" else hb,
-                          NOW - age if times == "tel" else NOW, NOW - age if times == "tgt" else NOW)
+                          NOW - age if times == "tel" else NOW, "tracking")
 
     assert gate.check(at(value), NOW).allowed
     assert gate.check(at(value + 0.01), NOW).reason is reason
@@ -194,8 +194,8 @@ def test_gate_from_a_real_heartbeat_and_reasons_logged(caplog):
     assert hb.armed and hb.custom_mode == FOLLOW
     gate = SafetyGate()
     caplog.set_level("INFO", logger="mav.follow")
-    assert gate.check(GateInputs(True, True, hb, NOW, NOW), NOW).allowed
-    d = gate.check(GateInputs(True, True, hb, NOW, NOW - 3.0), NOW + 0.1)
+    assert gate.check(GateInputs(True, True, hb, NOW, "tracking"), NOW).allowed
+    d = gate.check(GateInputs(True, True, hb, NOW, "error"), NOW + 0.1)
     assert not d.allowed and d.reason is GateReason.TARGET_LOST and "target lost" in str(d)
     assert "follow: stopped — target lost" in caplog.text
     assert gate.last is d
@@ -203,5 +203,5 @@ def test_gate_from_a_real_heartbeat_and_reasons_logged(caplog):
 
 def test_clock_reset_counts_as_fresh_not_negative():
     gate = SafetyGate()
-    d = gate.check(GateInputs(True, True, VehicleHeartbeat(ARMED, GUIDED, NOW + 5), NOW + 5, NOW + 5), NOW)
+    d = gate.check(GateInputs(True, True, VehicleHeartbeat(ARMED, GUIDED, NOW + 5), NOW + 5, "tracking"), NOW)
     assert d.allowed

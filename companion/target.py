@@ -1,0 +1,347 @@
+"""The operator's selected target: selection, status, re-acquisition, geolocation and velocity.
+
+One object owns everything about the target (the safety gate reads its state, the reports and the
+follow outputs read its status), so that a new selection resets all of it at once.
+
+Selection — typed events (:class:`mav.commands.Select`: point / rect / id) through one path,
+:meth:`Target.select`. Points and rectangles arrive normalised to the *displayed* image (MAVLink
+camera protocol: 0..1 of width/height, a point's radius in image widths); they are compared with
+the tracks' boxes in that same space (the pipeline's distorted "display" boxes), never with
+undistorted ones.
+
+Status per frame (CAMERA_TRACKING_STATUS_FLAGS, with the meaning of the closest onboard tracker,
+tridge/AP_CameraGimbal docs/image-tracking.md: "ACTIVE means image-confirmed; ACTIVE|COASTING means
+predicted during a short occlusion; ERROR means lost; IDLE means stopped or acquisition pending";
+it coasts at most 500 ms and then needs a new selection — this target re-acquires instead):
+
+    TRACKING  (ACTIVE)           the selected track was matched in this frame's image
+    COASTING  (ACTIVE|COASTING)  unmatched for at most ``coast_timeout_s``: predicted, searching
+    ERROR     (ERROR)            unmatched longer, still selected: searching
+    IDLE      (IDLE)             nothing selected, stopped, or lost longer than ``lost_timeout_s``
+
+Re-acquisition. While the tracker still holds the selected id (matched or coasting) nothing else
+can take the selection: when the tracker re-matches the id nothing changes. Once the tracker has
+dropped the id, a confirmed track matched in this frame takes over when it
+
+  * was born after the target was last matched (``age ≤ frames unmatched + age_margin``; a
+    neighbour that was always there is not the target), and
+  * lies where the target is predicted: on the ground when telemetry gives the geometry,
+    ``|p_c − (p_last + v·Δt)| ≤ ground_gate_m + ground_gate_growth_m_s·Δt``; in the image otherwise,
+    ``|c_c − c_pred| ≤ image_gate·diag_pred·(1 + Δt)``, where the image prediction is the last
+    box moved by its last velocity (px/frame) and warped by each frame's camera motion H, and
+  * has a compatible size (width and height within a factor ``size_ratio``) and, once it is
+    ``min_motion_age`` frames old, motion: ``|v_c − v_last| ≤ motion_tol_px + 0.5·|v_last|``.
+
+The nearest such candidate (distance / gate) is taken; ``reacquisitions`` counts them. An id
+switch under a visible target (the tracker starts a new id and lets the old one coast out) is one
+such hand-over.
+
+Velocity (NED, m/s). A least-squares slope over the matched ground fixes of the last
+``velocity_window_s``, reported once they span ``velocity_min_span_s``:
+
+    v = Σ (t_i − t̄)(p_i − p̄) / Σ (t_i − t̄)²,   |v| clipped to max_target_speed_m_s
+
+A fix implying a jump faster than ``max_target_speed_m_s`` from the previous one restarts the
+window (a new object, a bad fix): a velocity never differences two objects. The window is cleared
+on every select, release and re-acquisition.
+"""
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from dmtrack.boxes import iou_matrix
+from dmtrack.types import Track
+
+log = logging.getLogger(__name__)
+
+__all__ = ["TargetConfig", "TargetState", "TargetStatus", "Target", "Locate"]
+
+#: locate(xyxy_undistorted (4,), pixel_sigma) -> GroundFix | None (the frame's pose, queried once)
+Locate = Callable[[np.ndarray, float], object]
+
+
+class TargetState(enum.Enum):
+    IDLE = "idle"            # nothing selected / stopped / lost for good
+    TRACKING = "tracking"    # matched in this frame (ACTIVE)
+    COASTING = "coasting"    # predicted through a short gap (ACTIVE|COASTING), searching
+    ERROR = "error"          # lost while still selected (ERROR), searching
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """Target settings (all validated; see the module docstring for the rules they enter).
+
+    coast_timeout_s         s     COASTING at most this long after the last match, then ERROR
+    lost_timeout_s          s     released (IDLE) after this long without a match (≥ coast_timeout_s)
+    image_gate              boxes image re-acquisition radius, in predicted box diagonals (× (1 + Δt))
+    ground_gate_m           m     ground re-acquisition radius at Δt = 0
+    ground_gate_growth_m_s  m/s   ... growing with the time since the last match
+    size_ratio              -     a candidate's width and height within this factor of the target's
+    motion_tol_px           px/frame  motion compatibility tolerance (plus half the target's speed)
+    min_motion_age          frames    candidates younger than this skip the motion test (velocity unknown)
+    age_margin              frames    a candidate may be born this many frames before the last match
+    max_target_speed_m_s    m/s   bound of the reported velocity and of a plausible jump between fixes
+    velocity_window_s       s     fixes in the velocity fit
+    velocity_min_span_s     s     the fit is reported once its fixes span this long
+    """
+
+    coast_timeout_s: float = 2.0
+    lost_timeout_s: float = 10.0
+    image_gate: float = 1.0
+    ground_gate_m: float = 4.0
+    ground_gate_growth_m_s: float = 4.0
+    size_ratio: float = 2.0
+    motion_tol_px: float = 4.0
+    min_motion_age: int = 5
+    age_margin: int = 2
+    max_target_speed_m_s: float = 50.0
+    velocity_window_s: float = 1.0
+    velocity_min_span_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("coast_timeout_s", "lost_timeout_s", "image_gate", "ground_gate_m", "size_ratio",
+                     "max_target_speed_m_s", "velocity_window_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"TargetConfig.{name} must be a finite number > 0, got {v!r}")
+        for name in ("ground_gate_growth_m_s", "motion_tol_px", "velocity_min_span_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"TargetConfig.{name} must be a finite number >= 0, got {v!r}")
+        for name in ("min_motion_age", "age_margin"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0):
+                raise ValueError(f"TargetConfig.{name} must be an integer >= 0, got {v!r}")
+        if self.size_ratio < 1:
+            raise ValueError(f"TargetConfig.size_ratio must be >= 1, got {self.size_ratio!r}")
+        if self.velocity_min_span_s >= self.velocity_window_s:
+            raise ValueError("TargetConfig.velocity_min_span_s must be shorter than velocity_window_s")
+
+
+@dataclass(frozen=True)
+class TargetStatus:
+    """This frame's target.
+
+    state      TargetState
+    track      the selected track (TRACKING), its prediction (COASTING), else None; boxes in
+               undistorted pixels
+    fix        GroundFix of ``track`` (None without geometry)
+    velocity   (3,) NED m/s, NaN while unknown
+    reacquired True in the frame a candidate took the selection over
+    """
+
+    state: TargetState
+    track: Track | None = None
+    fix: object | None = None
+    velocity: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    reacquired: bool = False
+
+
+class Target:
+    """The selected target (module docstring)."""
+
+    def __init__(self, config: TargetConfig = TargetConfig()) -> None:
+        if config.lost_timeout_s < config.coast_timeout_s:
+            config = replace(config, coast_timeout_s=config.lost_timeout_s)
+        self.config = config
+        self.selected_id: int | None = None
+        self.released_reason: str | None = None
+        self.reacquisitions = 0
+        self.last_seen: float | None = None     # run-clock time of the last match since the selection
+        self._reset_tracking()
+
+    # -- selection ------------------------------------------------------------------------------
+    def select(self, event, tracks: Sequence[Track], display: Sequence[np.ndarray], image_size: tuple[int, int],
+               now: float | None = None) -> int | None:
+        """Resolve a :class:`mav.commands.Select` against ``tracks`` (tracked and lost), whose
+        boxes in the displayed image are ``display`` (same order). Returns the chosen id, or None
+        (the previous selection is then kept)."""
+        if not tracks:
+            return None
+        w, h = image_size
+        boxes = np.array([np.asarray(b, float) for b in display]).reshape(-1, 4)
+        if event.kind == "point":
+            k = _point_choice(boxes, event.x * w, event.y * h, event.radius * w)
+        elif event.kind == "rect":
+            rect = np.array([[event.x1 * w, event.y1 * h, event.x2 * w, event.y2 * h]])
+            iou = iou_matrix(rect, boxes)[0]
+            k = int(np.argmax(iou)) if iou.max() > 0 else None
+        elif event.kind == "id":
+            ids = [t.track_id for t in tracks]
+            k = ids.index(int(event.track_id)) if int(event.track_id) in ids else None
+        else:
+            raise ValueError(f"unknown selection kind {event.kind!r}")
+        if k is None:
+            return None
+        chosen = tracks[k]
+        self._reset_tracking()
+        self.selected_id = int(chosen.track_id)
+        self.released_reason = None
+        self.last_seen = now
+        self._remember(chosen)
+        return self.selected_id
+
+    def release(self, reason: str = "stopped by the operator") -> None:
+        self.selected_id = None
+        self.released_reason = reason
+        self.last_seen = None
+        self._reset_tracking()
+
+    def _reset_tracking(self) -> None:
+        self._box: np.ndarray | None = None         # predicted box (undistorted px)
+        self._vel_px = np.zeros(2)                  # px/frame of the last matched box
+        self._size = None                           # (w, h) of the last matched box
+        self._last_track: Track | None = None
+        self._frames_unmatched = 0
+        self._fixes: deque = deque()                # (t, p (3,)) matched ground fixes
+        self._velocity = np.full(3, np.nan)
+
+    def _remember(self, track: Track) -> None:
+        b = np.asarray(track.xyxy, float)
+        self._box = b.copy()
+        self._size = (b[2] - b[0], b[3] - b[1])
+        self._vel_px = np.asarray(track.velocity, float) if track.velocity is not None else np.zeros(2)
+        self._last_track = track
+
+    # -- per frame ------------------------------------------------------------------------------
+    def update(self, tracked: Sequence[Track], lost: Sequence[Track], now: float, *,
+               camera_motion: np.ndarray | None = None, locate: Locate | None = None) -> TargetStatus:
+        """This frame's status (module docstring); ``locate`` geolocates an undistorted box with
+        this frame's pose (None without geometry)."""
+        if self.selected_id is None:
+            return TargetStatus(TargetState.IDLE)
+        self._predict(camera_motion)
+        track = next((t for t in tracked if t.track_id == self.selected_id), None)
+        reacquired = False
+        if track is None and not any(t.track_id == self.selected_id for t in lost):
+            track = self._reacquire(tracked, now, locate)   # the tracker dropped the id
+            reacquired = track is not None
+        if track is not None:
+            return self._matched(track, now, locate, reacquired)
+        self._frames_unmatched += 1
+        gap = math.inf if self.last_seen is None else now - self.last_seen
+        if gap > self.config.lost_timeout_s:
+            self.release(f"target lost for more than {self.config.lost_timeout_s:g} s")
+            log.info("target released: %s", self.released_reason)
+            return TargetStatus(TargetState.IDLE)
+        if gap > self.config.coast_timeout_s or self._last_track is None:
+            return TargetStatus(TargetState.ERROR, velocity=self._velocity.copy())
+        coasting = next((t for t in lost if t.track_id == self.selected_id), None)
+        pred = coasting if coasting is not None else replace(self._last_track, xyxy=self._box.copy())
+        fix = None if locate is None else locate(pred.xyxy, _pixel_sigma(pred))
+        return TargetStatus(TargetState.COASTING, pred, fix, self._velocity.copy())
+
+    def _matched(self, track: Track, now: float, locate: Locate | None, reacquired: bool) -> TargetStatus:
+        if reacquired:
+            log.info("target re-acquired: track %d takes over from %d", track.track_id, self.selected_id)
+            self.selected_id = int(track.track_id)
+            self.reacquisitions += 1
+            self._fixes.clear()
+        self.last_seen = now
+        self._frames_unmatched = 0
+        self._remember(track)
+        fix = None if locate is None else locate(track.xyxy, _pixel_sigma(track))
+        if fix is not None:
+            self._add_fix(now, np.asarray(fix.position_ned, float))
+        return TargetStatus(TargetState.TRACKING, track, fix, self._velocity.copy(), reacquired)
+
+    def _predict(self, H: np.ndarray | None) -> None:
+        """Move the predicted box by the camera motion, then by the target's own image velocity."""
+        if self._box is None:
+            return
+        b = self._box
+        if H is not None:
+            pts = np.array([[b[0], b[1], 1.0], [b[2], b[3], 1.0]]) @ np.asarray(H, float).T
+            pts = pts[:, :2] / pts[:, 2:3]
+            b = np.array([*np.minimum(pts[0], pts[1]), *np.maximum(pts[0], pts[1])])
+        self._box = b + np.tile(self._vel_px, 2)
+
+    # -- re-acquisition -------------------------------------------------------------------------
+    def _reacquire(self, tracked: Sequence[Track], now: float, locate: Locate | None) -> Track | None:
+        c = self.config
+        if self._box is None or self.last_seen is None:
+            return None
+        dt = max(0.0, now - self.last_seen)
+        frames = self._frames_unmatched + 1
+        ground_pred = self._ground_prediction(dt) if locate is not None else None
+        pc = (self._box[:2] + self._box[2:]) / 2
+        diag = float(np.hypot(*self._size))
+        best, best_score = None, math.inf
+        for t in tracked:
+            if t.age > frames + c.age_margin:
+                continue   # existed while the target was still matched: a neighbour
+            b = np.asarray(t.xyxy, float)
+            w, h = b[2] - b[0], b[3] - b[1]
+            if not (_within(w, self._size[0], c.size_ratio) and _within(h, self._size[1], c.size_ratio)):
+                continue
+            if t.age >= c.min_motion_age and t.velocity is not None:
+                dv = float(np.hypot(*(np.asarray(t.velocity, float) - self._vel_px)))
+                if dv > c.motion_tol_px + 0.5 * float(np.hypot(*self._vel_px)):
+                    continue
+            fix = locate(b, _pixel_sigma(t)) if ground_pred is not None else None
+            if fix is not None:
+                gate = c.ground_gate_m + c.ground_gate_growth_m_s * dt
+                d = float(np.hypot(*(np.asarray(fix.position_ned, float)[:2] - ground_pred[:2])))
+            else:
+                gate = c.image_gate * diag * (1.0 + dt)
+                d = float(np.hypot(*((b[:2] + b[2:]) / 2 - pc)))
+            if d <= gate and d / gate < best_score:
+                best, best_score = t, d / gate
+        return best
+
+    def _ground_prediction(self, dt: float) -> np.ndarray | None:
+        if not self._fixes:
+            return None
+        p = self._fixes[-1][1]
+        return p + self._velocity * dt if np.all(np.isfinite(self._velocity)) else p
+
+    # -- velocity -------------------------------------------------------------------------------
+    def _add_fix(self, t: float, p: np.ndarray) -> None:
+        c = self.config
+        if self._fixes:
+            t0, p0 = self._fixes[-1]
+            if t <= t0:
+                return
+            if np.linalg.norm(p - p0) / (t - t0) > c.max_target_speed_m_s:
+                self._fixes.clear()                  # an implausible jump: start again from here
+        self._fixes.append((t, p))
+        while self._fixes and t - self._fixes[0][0] > c.velocity_window_s:
+            self._fixes.popleft()
+        ts = np.array([f[0] for f in self._fixes])
+        if len(ts) < 3 or ts[-1] - ts[0] < c.velocity_min_span_s:
+            self._velocity = np.full(3, np.nan)
+            return
+        ps = np.array([f[1] for f in self._fixes])
+        dt = ts - ts.mean()
+        v = (dt[:, None] * (ps - ps.mean(axis=0))).sum(axis=0) / float(dt @ dt)
+        speed = float(np.linalg.norm(v))
+        self._velocity = v if speed <= c.max_target_speed_m_s else v * (c.max_target_speed_m_s / speed)
+
+
+def _point_choice(boxes: np.ndarray, px: float, py: float, radius_px: float) -> int | None:
+    """The box containing the point (the smallest when several), else the nearest box centre
+    within ``radius_px``; None when there is none."""
+    inside = (boxes[:, 0] <= px) & (px <= boxes[:, 2]) & (boxes[:, 1] <= py) & (py <= boxes[:, 3])
+    if inside.any():
+        area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+        return int(np.argmin(np.where(inside, area, np.inf)))
+    centres = (boxes[:, :2] + boxes[:, 2:]) / 2
+    dist = np.hypot(centres[:, 0] - px, centres[:, 1] - py)
+    k = int(np.argmin(dist))
+    return k if dist[k] <= radius_px else None
+
+
+def _within(a: float, b: float, ratio: float) -> bool:
+    return a > 0 and b > 0 and 1.0 / ratio <= a / b <= ratio
+
+
+def _pixel_sigma(track: Track) -> float:
+    sigma = getattr(track, "sigma", None)
+    return float(max(np.mean(sigma), 1.0)) if sigma is not None else 1.0
