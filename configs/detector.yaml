@@ -1,5 +1,8 @@
 # Detector settings (companion/detectors/config.py documents every field).
 # Pick the detector with a spec: motion (default) | onnx:PATH.onnx | dets:PATH/det.txt
+# dmtrack-companion loads this file by default; --detector-config FILE replaces it, and a
+# `detector:` section of --config (the same sections: motion, onnx, dets) is used when given.
+# Every field is optional: a file with only `onnx: {layout: yolov8}` keeps the other defaults.
 
 # Moving-camera profile (measured better on generated UAV recordings, bench/bench_motion_detector.py;
 # not the default because tests/test_detectors.py pins the plain frame difference's behaviour):
@@ -29,21 +32,27 @@ motion:                # weight-free, camera-motion-compensated frame difference
   max_detections: 200
   class_id: 0
 
-onnx:                  # YOLOX-style export, output 1 x N x (5 + classes)
-  input_size: [640, 640]   # [height, width]
-  decoded: false       # false: raw grid output, decoded here at `strides`; true: exported with decode_in_inference
-  strides: [8, 16, 32]
-  score_thresh: 0.3    # obj * cls
-  nms_thresh: 0.45
-  class_agnostic: false
-  class_map: {}        # {model class index: name}; classes not listed are dropped (empty = keep all)
+onnx:                  # ONNX export run with onnxruntime: YOLOX, YOLOv5, YOLOv8/YOLO11, or with built-in NMS
+  layout: auto         # auto (the model's metadata: Ultralytics -> yolov8 / nms6, YOLOv5 -> yolov5; else yolox) |
+                       # yolox (1,N,5+C) | yolov5 (1,N,5+C) | yolov8 (1,4+C,N), also YOLO11 |
+                       # nms6 (1,N,6) x1 y1 x2 y2 score cls (Ultralytics nms=True, YOLOv10/YOLO26) |
+                       # nms7 (N,7) batch x1 y1 x2 y2 cls score (YOLOv7 --end2end, onnxruntime NMS)
+  input_size: null     # [height, width]; null = the model's own input (or its metadata's imgsz, else 640x640)
+  decoded: false       # yolox only. false: raw grid output, decoded here at `strides`; true: exported with decode_in_inference
+  strides: [8, 16, 32] # yolox raw grid strides, in output row order
+  score_thresh: 0.3    # obj * cls (yolox, yolov5), cls (yolov8), the model's score (nms6, nms7)
+  nms_thresh: 0.45     # IoU of class-wise NMS (not run again on nms6 / nms7 outputs)
+  class_agnostic: false  # true: one NMS pass over all classes
+  class_map: {}        # {model class index: name}; classes not listed are dropped (empty = keep all, named by the metadata)
   # VisDrone-trained example: {0: pedestrian, 1: people, 2: bicycle, 3: car, 4: van, 5: truck, ...}
-  channel_order: bgr   # YOLOX: BGR, 0..255, top-left letterbox padded with 114
-  pixel_scale: 1.0
-  pad_value: 114
-  pad_center: false
-  max_detections: 300
-  threads: 2           # onnxruntime intra-op threads
+  channel_order: null  # bgr | rgb; null = the layout's (yolox bgr, the others rgb)
+  pixel_scale: null    # input = (pixels * pixel_scale - mean) / std; null = the layout's (yolox 1.0, the others 1/255)
+  mean: [0.0, 0.0, 0.0]  # per input channel, after pixel_scale
+  std: [1.0, 1.0, 1.0]
+  pad_value: 114       # letterbox fill grey level
+  pad_center: null     # centred letterbox; null = the layout's (yolox top-left, the others centred)
+  max_detections: 300  # best boxes kept per frame after NMS
+  threads: 2           # onnxruntime intra-op threads (0 = its default)
 
 dets:                  # replay of a MOT det file, matched by frame number
   min_score: 0.0

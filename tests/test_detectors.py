@@ -93,14 +93,16 @@ def onnx_models(tmp_path_factory):
     out = tmp_path_factory.mktemp("onnx")
 
     class Decoded(torch.nn.Module):
-        """(1, 3, 64, 96) -> (1, 4, 7) decoded rows; row 0's obj = mean(input) / 255."""
+        """(1, 3, 64, 96) -> (1, 8, 7) decoded rows (4 empty: N >= 5 + C as in every export); row 0's
+        obj = mean(input) / 255."""
 
         def forward(self, x):
             base = torch.tensor([[48.0, 24, 20, 10, 0.0, 0.2, 0.8],    # obj from the input, class 1
                                  [50.0, 24, 20, 10, 0.8, 0.1, 0.7],    # class 1, overlaps row 0: suppressed
                                  [50.0, 24, 20, 10, 0.9, 0.9, 0.1],    # class 0 at the same place: kept
-                                 [10.0, 10, 4, 4, 0.1, 0.5, 0.5]])     # score 0.05: dropped
-            mask = torch.zeros(4, 7)
+                                 [10.0, 10, 4, 4, 0.1, 0.5, 0.5],      # score 0.05: dropped
+                                 *[[0.0] * 7] * 4])                    # empty rows (score 0)
+            mask = torch.zeros(8, 7)
             mask[0, 4] = 1.0
             return (base + mask * (x.mean() / 255.0)).unsqueeze(0)
 

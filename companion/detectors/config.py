@@ -15,7 +15,7 @@ from typing import Any, Mapping
 from dmtrack.config import ConfigError, read_yaml
 
 __all__ = ["MotionConfig", "OnnxConfig", "DetsConfig", "DetectorConfig", "load_detector_config",
-           "DEFAULT_CONFIG_PATH", "detector_config_from_dict"]
+           "DEFAULT_CONFIG_PATH", "detector_config_from_dict", "ONNX_LAYOUTS"]
 
 #: the repository's configs/detector.yaml (may be absent in an installed package)
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "detector.yaml"
@@ -107,38 +107,56 @@ class MotionConfig:
         _validate_instance(self, "MotionConfig", "motion")
 
 
+#: ONNX output layouts (companion.detectors.onnx documents each)
+ONNX_LAYOUTS = ("yolox", "yolov5", "yolov8", "nms6", "nms7")
+
+
 @dataclass(frozen=True)
 class OnnxConfig:
-    """YOLOX-style ONNX detector (companion.detectors.onnx); output 1 x N x (5 + C).
+    """ONNX detector (companion.detectors.onnx): YOLOX, YOLOv5, YOLOv8/YOLO11 and NMS-included exports.
 
-    input_size      [height, width] of the network input (letterbox target)
-    decoded         True: rows are [cx, cy, w, h, obj, cls...] in input pixels (YOLOX exported
+    layout          output layout: auto (the model's metadata where it says, else yolox) | yolox
+                    (1, N, 5+C) | yolov5 (1, N, 5+C) | yolov8 (1, 4+C, N; also YOLO11) | nms6
+                    (1, N, 6) x1 y1 x2 y2 score cls (Ultralytics nms=True, end-to-end YOLOv10/YOLO26)
+                    | nms7 (N, 7) batch x1 y1 x2 y2 cls score (YOLOv7 --end2end for onnxruntime)
+    input_size      [height, width] of the network input (letterbox target); null: the model's
+                    own input shape, else its metadata's imgsz
+    decoded         yolox only. True: rows are [cx, cy, w, h, obj, cls...] in input pixels (exported
                     with decode_in_inference); False: raw [dx, dy, log w, log h, obj, cls...] per
                     grid cell, decoded here over `strides` (obj and cls are already sigmoids)
-    strides         grid strides of the raw output, in row order (YOLOX: 8, 16, 32)
-    score_thresh    keep rows with obj * max(cls) >= this
-    nms_thresh      IoU above which the lower-scoring box of one class is suppressed
+    strides         grid strides of the raw YOLOX output, in row order (YOLOX: 8, 16, 32)
+    score_thresh    keep boxes scoring >= this (obj * max(cls) with an objectness column, max(cls)
+                    without one, the model's score after built-in NMS)
+    nms_thresh      IoU above which the lower-scoring box of one class is suppressed (not applied
+                    again to nms6 / nms7 outputs)
     class_agnostic  NMS across classes instead of class-wise
-    class_map       {model class index: name}; classes not in the map are dropped (empty: keep all)
-    channel_order   "bgr" (YOLOX) or "rgb"
-    pixel_scale     input = pixels * pixel_scale (YOLOX: 1.0, i.e. 0..255; 1/255 for others)
-    pad_value       letterbox fill grey level (YOLOX: 114)
-    pad_center      centre the letterboxed image (False: top-left, as YOLOX)
+    class_map       {model class index: name}; classes not in the map are dropped (empty: keep all,
+                    named by the model's metadata when it has names)
+    channel_order   bgr | rgb; null: the layout's (yolox bgr, the others rgb)
+    pixel_scale     input = (pixels * pixel_scale - mean) / std; null: the layout's (yolox 1.0,
+                    i.e. 0..255; the others 1/255)
+    mean, std       per input channel (in channel_order), applied after pixel_scale
+    pad_value       letterbox fill grey level (YOLOX and Ultralytics: 114)
+    pad_center      centre the letterboxed image; null: the layout's (yolox top-left, the others
+                    centred as Ultralytics' LetterBox)
     max_detections  keep the best this many per frame after NMS
     threads         onnxruntime intra-op threads (0 = its default)
     """
 
-    input_size: tuple = _f((640, 640))
+    layout: str = _f("auto", choices=("auto",) + ONNX_LAYOUTS)
+    input_size: tuple | None = _f(None)
     decoded: bool = _f(False)
     strides: tuple = _f((8, 16, 32))
     score_thresh: float = _f(0.3, 0.0, 1.0)
     nms_thresh: float = _f(0.45, 0.0, 1.0)
     class_agnostic: bool = _f(False)
     class_map: dict = _f({})
-    channel_order: str = _f("bgr", choices=("bgr", "rgb"))
-    pixel_scale: float = _f(1.0, 0.0, None)
+    channel_order: str | None = _f(None, choices=("bgr", "rgb"))
+    pixel_scale: float | None = _f(None, 0.0, None)
+    mean: tuple = _f((0.0, 0.0, 0.0))
+    std: tuple = _f((1.0, 1.0, 1.0))
     pad_value: int = _f(114, 0, 255)
-    pad_center: bool = _f(False)
+    pad_center: bool | None = _f(None)
     max_detections: int = _f(300, 1, None)
     threads: int = _f(2, 0, 256)
 
@@ -179,15 +197,18 @@ _TYPES = {"float": (int, float), "int": (int,), "bool": (bool,), "str": (str,), 
 def _check(source: str, name: str, value: Any, f) -> Any:
     """Validate one field value against its type and metadata; returns the normalised value."""
     where = f"{source}: field '{name}'"
-    expected = _TYPES[f.type]
-    if (isinstance(value, bool) and f.type != "bool") or not isinstance(value, expected):
-        raise ConfigError(f"{where} must be {f.type}, got {value!r}")
+    kind, _, nullable = (part.strip() for part in f.type.partition("|"))  # "float | None": may be null
+    if value is None and nullable == "None":
+        return None
+    expected = _TYPES[kind]
+    if (isinstance(value, bool) and kind != "bool") or not isinstance(value, expected):
+        raise ConfigError(f"{where} must be {kind}{' or null' if nullable else ''}, got {value!r}")
     meta = f.metadata
-    if f.type == "float":
+    if kind == "float":
         value = float(value)
     if meta.get("choices") is not None and value not in meta["choices"]:
         raise ConfigError(f"{where} must be one of {', '.join(map(str, meta['choices']))}; got {value!r}")
-    if f.type in ("int", "float"):
+    if kind in ("int", "float"):
         if meta.get("lo") is not None and value < meta["lo"]:
             raise ConfigError(f"{where} must be >= {meta['lo']}, got {value!r}")
         if meta.get("hi") is not None and value > meta["hi"]:
@@ -199,12 +220,21 @@ def _check(source: str, name: str, value: Any, f) -> Any:
 
 def _validate_onnx(source: str, cfg: dict) -> dict:
     size = cfg["input_size"]
-    if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size):
-        raise ConfigError(f"{source}: field 'onnx.input_size' must be [height, width] positive integers, got {size!r}")
+    if size is not None and (len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0
+                                                       for v in size)):
+        raise ConfigError(f"{source}: field 'onnx.input_size' must be [height, width] positive integers or null, "
+                          f"got {size!r}")
     strides = cfg["strides"]
     if not strides or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in strides):
         raise ConfigError(f"{source}: field 'onnx.strides' must be a list of positive integers, got {strides!r}")
-    if not cfg["decoded"]:
+    for name in ("mean", "std"):
+        v = cfg[name]
+        if len(v) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) \
+                or (name == "std" and not all(x > 0 for x in v)):
+            raise ConfigError(f"{source}: field 'onnx.{name}' must be 3 numbers (one per input channel)"
+                              f"{', each > 0' if name == 'std' else ''}, got {v!r}")
+        cfg[name] = tuple(float(x) for x in v)
+    if size is not None and not cfg["decoded"] and cfg["layout"] in ("auto", "yolox"):
         bad = [s for s in strides if size[0] % s or size[1] % s]
         if bad:
             raise ConfigError(f"{source}: field 'onnx.input_size' {size} must be divisible by every stride "
@@ -216,7 +246,7 @@ def _validate_onnx(source: str, cfg: dict) -> dict:
         if not isinstance(v, str):
             raise ConfigError(f"{source}: field 'onnx.class_map.{k}' must be a name (str), got {v!r}")
         cmap[k] = v
-    cfg["input_size"] = tuple(int(v) for v in size)
+    cfg["input_size"] = None if size is None else tuple(int(v) for v in size)
     cfg["strides"] = tuple(int(v) for v in strides)
     cfg["class_map"] = cmap
     return cfg
@@ -264,8 +294,11 @@ def detector_config_from_dict(data: Mapping[str, Any] | None, source: str = "Det
 
 
 def load_detector_config(path: str | Path | None = None) -> DetectorConfig:
-    """Read configs/detector.yaml (None: the defaults). Raises ConfigError naming file and field."""
+    """Read a detector YAML; None: configs/detector.yaml (DEFAULT_CONFIG_PATH) when it is there, else
+    the built-in defaults (an installed package has no configs/). Raises ConfigError naming file and field."""
     if path is None:
-        return DetectorConfig()
+        if not DEFAULT_CONFIG_PATH.is_file():
+            return DetectorConfig()
+        path = DEFAULT_CONFIG_PATH
     data = read_yaml(path)
     return detector_config_from_dict(data, source=str(path))
