@@ -57,6 +57,8 @@ class AppConfig:
                    to replay
     camera         camera.yaml (intrinsics, mount, optional latency_s and dist)
     detector       'motion' | 'onnx:model.onnx' | 'dets:det.txt'
+    detector_config  companion.detectors.DetectorConfig (--detector-config FILE, or the detector:
+                   section of --config); None: configs/detector.yaml
     tracker_config tracker YAML (default: the built-in defaults = configs/tracker.yaml)
     out            output folder (tracks.txt, annotated.mp4, companion.tlog, summary.json)
     cmc            camera-motion source: auto | telemetry | image | none
@@ -83,6 +85,7 @@ class AppConfig:
     mav: str | None = None
     camera: str | None = None
     detector: str = "motion"
+    detector_config: object = None   # companion.detectors.DetectorConfig; None: configs/detector.yaml
     tracker_config: str | None = None
     out: str | None = "out"
     cmc: str = "auto"

@@ -5,7 +5,15 @@
     dmtrack-companion --demo                                                       (bundled recording)
 
 Every flag can also come from a YAML file (`--config companion.yaml`, keys = flag names with
-underscores, e.g. `status_hz: 10`); flags given on the command line win.
+underscores, e.g. `status_hz: 10`); flags given on the command line win. Nested settings are
+sections of that file (``CONFIG_SECTIONS``): ``telemetry:`` (mav.telemetry.TelemetryConfig) and
+``detector:`` (the sections of configs/detector.yaml: ``motion:``, ``onnx:``, ``dets:``), e.g.
+
+    detector: onnx:yolo11n.onnx        # a string: the detector spec, as --detector
+    detector_config: my_detector.yaml  # a file, as --detector-config
+    telemetry: {smoothing: {...}}
+    # or, instead of detector_config, the detector's settings inline (a mapping):
+    # detector: {onnx: {layout: yolov8, score_thresh: 0.4}}
 """
 from __future__ import annotations
 
@@ -50,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-times", help="frames.csv (frame,unix_time) giving each frame's stamp")
     p.add_argument("--camera", help="camera.yaml: intrinsics, mount {roll, pitch, yaw} deg, optional latency_s, dist")
     p.add_argument("--detector", help="motion (default) | onnx:model.onnx | dets:det.txt")
+    p.add_argument("--detector-config", help="detector YAML (sections motion, onnx, dets; default configs/detector.yaml)")
     p.add_argument("--tracker-config", help="tracker YAML (default configs/tracker.yaml values)")
     p.add_argument("--out", help="output folder: tracks.txt, annotated.mp4, companion.tlog, summary.json (default out)")
     p.add_argument("--cmc", choices=("auto", "telemetry", "image", "none"), help="camera-motion compensation (default auto)")
@@ -72,8 +81,30 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _telemetry_section(data, file: str, prefix: str):
+    from mav.telemetry import telemetry_config_from_dict
+
+    return telemetry_config_from_dict(data, file=file)
+
+
+def _detector_section(data, file: str, prefix: str):
+    from companion.detectors.config import detector_config_from_dict
+
+    return detector_config_from_dict(data, source=file, prefix=prefix)
+
+
+#: --config sections holding nested settings: key -> (AppConfig field it fills, parser(data, file,
+#: prefix) -> frozen config raising ConfigError naming file and field). A section whose key is also a
+#: flag (``detector``) is a section when its value is a mapping, the flag's value otherwise.
+CONFIG_SECTIONS = {
+    "telemetry": ("telemetry", _telemetry_section),
+    "detector": ("detector_config", _detector_section),
+}
+
+
 def config_from_args(args: argparse.Namespace) -> AppConfig:
     values: dict = {}
+    sections: dict = {}
     if args.config:
         try:
             data = read_yaml(args.config)
@@ -85,11 +116,28 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise CliError(f"{args.config}: unknown option(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}")
+        for key in CONFIG_SECTIONS:
+            if isinstance(data.get(key), dict) or (key == "telemetry" and data.get(key) is not None):
+                sections[key] = data.pop(key)
         values.update(data)
     for f in dataclasses.fields(AppConfig):
         v = getattr(args, f.name, None)
         if v is not None:
             values[f.name] = v
+    if isinstance(values.get("detector_config"), str):  # --detector-config FILE (or detector_config: FILE)
+        from companion.detectors.config import load_detector_config
+
+        sections.pop("detector", None)                   # the flag wins over the --config section
+        try:
+            values["detector_config"] = load_detector_config(values["detector_config"])
+        except ConfigError as exc:
+            raise CliError(str(exc)) from None
+    for key, section in sections.items():
+        field_name, parse = CONFIG_SECTIONS[key]
+        try:
+            values[field_name] = parse(section, args.config, f"{key}.")
+        except ConfigError as exc:
+            raise CliError(str(exc)) from None
     recording = values.pop("recording", None) or args.recording
     if args.demo:
         from companion.cli.track import demo_dir
@@ -108,13 +156,6 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     for key in ("allowed_senders", "autopilot", "gimbal"):
         if key in values and isinstance(values[key], list):
             values[key] = tuple(values[key])
-    if values.get("telemetry") is not None:
-        from mav.telemetry import telemetry_config_from_dict
-
-        try:
-            values["telemetry"] = telemetry_config_from_dict(values["telemetry"], file=args.config)
-        except ConfigError as exc:
-            raise CliError(str(exc)) from None
     try:
         return AppConfig(**values)
     except (TypeError, ValueError) as exc:
@@ -145,7 +186,7 @@ def open_pipeline(cfg: AppConfig):
     elif not cfg.replay:
         source = LiveReader(source)
     try:
-        detector = make_detector(cfg.detector, camera=camera, safe=True)
+        detector = make_detector(cfg.detector, cfg.detector_config, camera=camera, safe=True)
     except (ValueError, OSError) as exc:
         raise CliError(f"detector {cfg.detector!r}: {exc}") from None
     link = None

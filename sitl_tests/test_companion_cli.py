@@ -99,6 +99,12 @@ BAD_INPUTS = {
                            "status_hertz"),
     "config-bad-telemetry-key": (lambda p: (p / "c.yaml").write_text("telemetry: {smooth_attitdue: false}\n")
                                  and ["--config", str(p / "c.yaml")], "c.yaml: telemetry.smooth_attitdue"),
+    "detector-config-bad-field": (lambda p: (p / "d.yaml").write_text("onnx: {layout: yolo9}\n")
+                                  and ["--detector-config", str(p / "d.yaml")], "d.yaml: field 'onnx.layout'"),
+    "config-bad-detector-section": (lambda p: (p / "c.yaml").write_text("detector: {motion: {gap: 0}}\n")
+                                    and ["--config", str(p / "c.yaml")], "c.yaml: field 'detector.motion.gap'"),
+    "onnx-not-a-model": (lambda p: (p / "m.onnx").write_text("junk") and ["--detector", f"onnx:{p / 'm.onnx'}"],
+                         "m.onnx: not a model onnxruntime can load"),
 }
 
 

@@ -218,33 +218,35 @@ def _check(source: str, name: str, value: Any, f) -> Any:
     return value
 
 
-def _validate_onnx(source: str, cfg: dict) -> dict:
+def _validate_onnx(source: str, cfg: dict, prefix: str = "") -> dict:
+    """The onnx section's checks across fields; errors name ``{prefix}onnx.<field>``."""
+    p = prefix + "onnx"
     size = cfg["input_size"]
     if size is not None and (len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0
                                                        for v in size)):
-        raise ConfigError(f"{source}: field 'onnx.input_size' must be [height, width] positive integers or null, "
+        raise ConfigError(f"{source}: field '{p}.input_size' must be [height, width] positive integers or null, "
                           f"got {size!r}")
     strides = cfg["strides"]
     if not strides or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in strides):
-        raise ConfigError(f"{source}: field 'onnx.strides' must be a list of positive integers, got {strides!r}")
+        raise ConfigError(f"{source}: field '{p}.strides' must be a list of positive integers, got {strides!r}")
     for name in ("mean", "std"):
         v = cfg[name]
         if len(v) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) \
                 or (name == "std" and not all(x > 0 for x in v)):
-            raise ConfigError(f"{source}: field 'onnx.{name}' must be 3 numbers (one per input channel)"
+            raise ConfigError(f"{source}: field '{p}.{name}' must be 3 numbers (one per input channel)"
                               f"{', each > 0' if name == 'std' else ''}, got {v!r}")
         cfg[name] = tuple(float(x) for x in v)
     if size is not None and not cfg["decoded"] and cfg["layout"] in ("auto", "yolox"):
         bad = [s for s in strides if size[0] % s or size[1] % s]
         if bad:
-            raise ConfigError(f"{source}: field 'onnx.input_size' {size} must be divisible by every stride "
+            raise ConfigError(f"{source}: field '{p}.input_size' {size} must be divisible by every stride "
                               f"(not by {bad}) when decoded is false")
     cmap = {}
     for k, v in cfg["class_map"].items():
         if isinstance(k, bool) or not isinstance(k, int) or k < 0:
-            raise ConfigError(f"{source}: field 'onnx.class_map' keys must be class indices >= 0, got {k!r}")
+            raise ConfigError(f"{source}: field '{p}.class_map' keys must be class indices >= 0, got {k!r}")
         if not isinstance(v, str):
-            raise ConfigError(f"{source}: field 'onnx.class_map.{k}' must be a name (str), got {v!r}")
+            raise ConfigError(f"{source}: field '{p}.class_map.{k}' must be a name (str), got {v!r}")
         cmap[k] = v
     cfg["input_size"] = None if size is None else tuple(int(v) for v in size)
     cfg["strides"] = tuple(int(v) for v in strides)
@@ -261,36 +263,45 @@ def _validate_instance(obj, source: str, section: str) -> None:
         object.__setattr__(obj, name, value)
 
 
-def _build_section(source: str, section: str, data: Mapping[str, Any] | None):
+def _build_section(source: str, section: str, data: Mapping[str, Any] | None, prefix: str = ""):
     cls = _SECTIONS[section]
+    where = prefix + section                                  # the field's name in the file
     data = {} if data is None else data
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{source}: field '{section}' must be a mapping, got {data!r}")
+        raise ConfigError(f"{source}: field '{where}' must be a mapping, got {data!r}")
     known = {f.name: f for f in fields(cls)}
     unknown = sorted(set(data) - set(known))
     if unknown:
-        raise ConfigError(f"{source}: unknown field(s) {', '.join(f'{section}.{k}' for k in unknown)}; "
+        raise ConfigError(f"{source}: unknown field(s) {', '.join(f'{where}.{k}' for k in unknown)}; "
                           f"valid: {', '.join(sorted(known))}")
     values = {}
     for name, f in known.items():
         value = data[name] if name in data else (f.default_factory() if f.default is dataclasses.MISSING else f.default)
-        values[name] = _check(source, f"{section}.{name}", value, f)
+        values[name] = _check(source, f"{where}.{name}", value, f)
     if section == "onnx":
-        values = _validate_onnx(source, values)
+        values = _validate_onnx(source, values, prefix)
     return cls(**values)
 
 
-def detector_config_from_dict(data: Mapping[str, Any] | None, source: str = "DetectorConfig") -> DetectorConfig:
-    """Validate a mapping {motion: {...}, onnx: {...}, dets: {...}} (a `detector:` key may wrap it)."""
+def detector_config_from_dict(data: Mapping[str, Any] | None, source: str = "DetectorConfig",
+                              prefix: str = "") -> DetectorConfig:
+    """Validate a mapping {motion: {...}, onnx: {...}, dets: {...}} (a `detector:` key may wrap it).
+
+    source  the file named in errors
+    prefix  how the mapping is reached in that file, e.g. ``"detector."`` for the ``detector:``
+            section of a dmtrack-companion --config file: errors then name ``detector.onnx.layout``
+    """
     data = {} if data is None else data
     if isinstance(data, Mapping) and "detector" in data and len(data) == 1:
-        data = data["detector"] or {}
+        data, prefix = data["detector"] or {}, prefix + "detector."
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{source}: expected a mapping with sections {', '.join(_SECTIONS)}")
+        raise ConfigError(f"{source}: {f'field {prefix[:-1]!r} ' if prefix else ''}expected a mapping with sections "
+                          f"{', '.join(_SECTIONS)}, got {data!r}")
     unknown = sorted(set(data) - set(_SECTIONS))
     if unknown:
-        raise ConfigError(f"{source}: unknown field(s) {', '.join(map(str, unknown))}; valid: {', '.join(_SECTIONS)}")
-    return DetectorConfig(**{name: _build_section(source, name, data.get(name)) for name in _SECTIONS})
+        raise ConfigError(f"{source}: unknown field(s) {', '.join(prefix + str(k) for k in unknown)}; "
+                          f"valid: {', '.join(_SECTIONS)}")
+    return DetectorConfig(**{name: _build_section(source, name, data.get(name), prefix) for name in _SECTIONS})
 
 
 def load_detector_config(path: str | Path | None = None) -> DetectorConfig:
