@@ -78,6 +78,10 @@ class AppConfig:
     require_signing  drop unsigned commands
     lost_timeout_s the selection is released after its target has been lost this long
     status_hz      CAMERA_TRACKING_IMAGE_STATUS rate
+    stream         udp:HOST:PORT: the frames the tracker saw as H.264 RTP to the ground station
+                   (companion.outputs.stream), advertised by VIDEO_STREAM_INFORMATION; None = off
+    stream_overlay, stream_width, stream_bitrate, stream_gop   StreamConfig's overlay, width,
+                   bitrate, gop
     """
 
     video: str | None = None
@@ -105,6 +109,11 @@ class AppConfig:
     require_signing: bool = False
     lost_timeout_s: float = 3.0
     status_hz: float = 10.0
+    stream: str | None = None
+    stream_overlay: bool = True
+    stream_width: int = 0
+    stream_bitrate: int = 2_000_000
+    stream_gop: int = 15
 
     def __post_init__(self) -> None:
         if self.follow not in FOLLOW_MODES:
@@ -143,7 +152,8 @@ class Companion:
     """Owns one run: sources, detector, tracker, MAVLink, outputs (see the module docstring)."""
 
     def __init__(self, config: AppConfig, camera: CameraModel, source, detector, link=None) -> None:
-        from mav.camera_protocol import CameraIdentity, CameraReporter, MessageSchedule, ReportRates
+        from mav.camera_protocol import (VIDEO_STREAM_MSG_IDS, CameraIdentity, CameraReporter, MessageSchedule,
+                                         ReportRates)
         from mav.commands import CommandConfig, CommandHandler
         from mav.follow import FollowConfig, FollowEncoder, SafetyConfig, SafetyGate
         from mav.telemetry import TelemetryConfig, TelemetryStore
@@ -166,9 +176,10 @@ class Companion:
             from dmtrack.geometry.latency import LatencyEstimator
 
             self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
+        self.stream_config, video_info = self._stream_settings()
         self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
-                                       resolution=(camera.width, camera.height))
-        self.reporter = CameraReporter(self.identity)
+                                       resolution=(camera.width, camera.height), video_stream=video_info is not None)
+        self.reporter = CameraReporter(self.identity, video_stream=video_info)
         rates = ReportRates(image_status_hz=config.status_hz)
         self.schedule = MessageSchedule(rates.intervals())
         self.signing = None
@@ -179,7 +190,8 @@ class Companion:
         self.commands = CommandHandler(
             CommandConfig(sysid=config.sysid, compid=config.compid,
                           allowed_senders=parse_senders(config.allowed_senders),
-                          require_signed=config.require_signing),
+                          require_signed=config.require_signing,
+                          requestable=CommandConfig().requestable + (VIDEO_STREAM_MSG_IDS if video_info else ())),
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
         )
         self.selection = TargetSelection(lost_timeout_s=config.lost_timeout_s)
@@ -203,9 +215,26 @@ class Companion:
         self._tlog = None
         self._tracks_out = None
         self._video_out = None
+        self._stream_out = None
         self._out = Path(config.out) if config.out else None
 
     # -- setup ------------------------------------------------------------------------------------
+    def _stream_settings(self):
+        """(StreamConfig, mav.camera_protocol.VideoStreamInfo) for --stream, (None, None) without it."""
+        if not self.config.stream:
+            return None, None
+        from companion.outputs.stream import StreamConfig, stream_size
+        from mav.camera_protocol import VideoStreamInfo
+
+        c = self.config
+        sc = StreamConfig.parse(c.stream, overlay=c.stream_overlay, width=c.stream_width, bitrate=c.stream_bitrate,
+                                gop=c.stream_gop)
+        cam = self.camera
+        hfov = math.degrees(2 * math.atan(cam.width / (2 * cam.fx)))
+        info = VideoStreamInfo(port=sc.port, resolution=stream_size((cam.width, cam.height), sc.width),
+                               framerate=_fps(self.source) or 30.0, bitrate=sc.bitrate, hfov_deg=hfov)
+        return sc, info
+
     def _latency(self) -> tuple[float, bool]:
         """(capture latency to start with, whether to estimate it online)."""
         if self.config.latency == "auto":
@@ -286,10 +315,19 @@ class Companion:
 
             self._video_out = AnnotatedVideoWriter(self._out / "annotated.mp4", fps=_fps(self.source) or 30.0)
 
+    def _open_stream(self) -> None:
+        if self.stream_config is not None:
+            from companion.outputs.stream import VideoStream
+
+            self._stream_out = VideoStream(self.stream_config, self._image_size, self.reporter.video_stream.framerate,
+                                           sdp_path=None if self._out is None else self._out / "stream.sdp",
+                                           log_path=None if self._out is None else self._out / "stream_frames.csv")
+
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> dict:
         """Process the whole source (or max_frames); returns the run summary."""
         self._open_outputs()
+        self._open_stream()
         started = time.perf_counter()
         wall0 = time.monotonic()
         first_frame_time = None
@@ -346,7 +384,7 @@ class Companion:
         report, fix = self._report(status, frame.time)
         self._send_due(now, report)
         self._follow(status, fix, now)                                           # 6
-        self._write_outputs(frame, status)                                       # 7
+        self._write_outputs(frame, status, time.time() - (time.perf_counter() - arrived))  # 7
         self.stats.frames += (frame.width, frame.height) == self._image_size  # others count as dropped
         self.stats.latency_ms.append(1000 * (time.perf_counter() - arrived))
         return self._tracks
@@ -530,15 +568,20 @@ class Companion:
                 self._send(self.follow_encoder.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms)), now)
 
     # -- outputs ----------------------------------------------------------------------------------
-    def _write_outputs(self, frame, status) -> None:
+    def _write_outputs(self, frame, status, arrived_wall: float | None = None) -> None:
         if self._tracks_out is not None:
             self._tracks_out.write_frame(frame.index, [_distorted(t, self.camera) for t in self._tracks])
-        if self._video_out is not None and (frame.width, frame.height) == self._image_size:
+        if (self._video_out is not None or self._stream_out is not None) and (frame.width, frame.height) == self._image_size:
             text = f"frame {frame.index}  tracks {len(self._tracks)}  target: {status.state.value}"
             if status.track is not None:
                 text += f" #{status.track.track_id}"
-            self._video_out.write(frame.image, [_distorted(t, self.camera) for t in self._tracks],
-                                  [_distorted(t, self.camera) for t in self._lost], self.selection.selected_id, text)
+            tracks = [_distorted(t, self.camera) for t in self._tracks]
+            lost = [_distorted(t, self.camera) for t in self._lost]
+            if self._video_out is not None:
+                self._video_out.write(frame.image, tracks, lost, self.selection.selected_id, text)
+            if self._stream_out is not None:  # never blocks: the stream's own thread draws and encodes
+                self._stream_out.submit(frame.index, frame.image, tracks, lost, self.selection.selected_id, text,
+                                        t_frame=arrived_wall)
 
     def summary(self) -> dict:
         lat = np.array(self.stats.latency_ms) if self.stats.latency_ms else np.zeros(1)
@@ -568,10 +611,11 @@ class Companion:
             "messages_received": s.messages_received,
             "telemetry": self.store.summary(),
             "link": dict(getattr(self.link, "stats", {}) or {}),
+            "stream": None if self._stream_out is None else self._stream_out.summary(),
         }
 
     def _close_outputs(self, summary: dict) -> None:
-        for out in (self._tracks_out, self._video_out, self._tlog):
+        for out in (self._tracks_out, self._video_out, self._stream_out, self._tlog):
             if out is not None:
                 try:
                     out.close()

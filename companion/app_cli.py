@@ -77,6 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes or 64 hex chars)")
     p.add_argument("--require-signing", action="store_true", default=None, help="drop unsigned commands")
     p.add_argument("--status-hz", type=float, help="CAMERA_TRACKING_IMAGE_STATUS rate (default 10)")
+    p.add_argument("--stream", metavar="udp:HOST:PORT",
+                   help="send the frames the tracker saw as H.264 RTP to the ground station (QGroundControl listens "
+                        "on port 5600), advertised by VIDEO_STREAM_INFORMATION; an SDP for players in OUT/stream.sdp "
+                        "(default off)")
+    p.add_argument("--stream-overlay", action=argparse.BooleanOptionalAction, default=None,
+                   help="draw the tracks on the stream (default on; --no-stream-overlay: the raw frames)")
+    p.add_argument("--stream-width", type=int, help="stream width in pixels, the aspect kept (default: the camera's)")
+    p.add_argument("--stream-bitrate", type=int, help="stream bits/s (default 2000000)")
+    p.add_argument("--stream-gop", type=int, help="frames between key frames (default 15)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 

@@ -26,6 +26,9 @@ CAMERA_TRACKING_IMAGE_STATUS (275)
 CAMERA_TRACKING_GEO_STATUS (276)
     From :class:`GeoFix`: lat/lon degE7, ``alt`` m AMSL, accuracies, NED velocity, distance,
     heading; NaN where unknown (``invalid="NaN"`` fields). Without a fix: IDLE, lat/lon 0, alt NaN.
+VIDEO_STREAM_INFORMATION (269), VIDEO_STREAM_STATUS (270)
+    From :class:`VideoStreamInfo`, sent on MAV_CMD_REQUEST_MESSAGE while ``--stream`` runs (and
+    CAMERA_INFORMATION then has HAS_VIDEO_STREAM). See VideoStreamInfo for how QGroundControl reads them.
 Track list — DEBUG_FLOAT_ARRAY (350), chosen because ``mavlogdump.py`` and every MAVLink 2 tool
     decode it with the stock dialect (no custom XML, no MDEF). The spec marks the message
     "prototyping"; a vendor dialect would be the long-term form. Layout of one message:
@@ -71,7 +74,8 @@ log = logging.getLogger(__name__)
 __all__ = [
     "GeoFix", "TargetReport", "TrackEntry", "CameraIdentity", "ReportRates", "MessageSchedule",
     "CameraReporter", "decode_track_list", "pack", "TRACK_LIST_MSG_ID", "TRACK_LIST_NAME",
-    "TRACK_FIELDS", "TRACKS_PER_MESSAGE", "FLAG_SELECTED", "TRACKING_STATES",
+    "TRACK_FIELDS", "TRACKS_PER_MESSAGE", "FLAG_SELECTED", "TRACKING_STATES", "VideoStreamInfo",
+    "VIDEO_STREAM_MSG_IDS",
 ]
 
 NAN = float("nan")
@@ -246,6 +250,69 @@ class CameraIdentity:
         return f
 
 
+#: the video stream messages answered on MAV_CMD_REQUEST_MESSAGE while streaming
+VIDEO_STREAM_MSG_IDS = (mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION, mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_STATUS)
+
+
+@dataclass(frozen=True)
+class VideoStreamInfo:
+    """The live stream as VIDEO_STREAM_INFORMATION (269) / VIDEO_STREAM_STATUS (270) describe it.
+
+    port          UDP port the ground station listens on; ``uri`` is this number as text. The
+                  MAVLink spec: VIDEO_STREAM_TYPE_RTPUDP "URI gives the port number", the uri field
+                  "... or port number (UDP port ground station should listen to)". QGroundControl
+                  (src/VideoManager/VideoManager.cpp, ``VideoManager::_updateAutoStream``) turns it
+                  into where it listens: for RTPUDP with encoding H264 ``url = uri.contains("udp://")
+                  ? uri : "udp://0.0.0.0:%1".arg(uri)`` (H265: ``udp265://``), source
+                  ``videoSourceUDPH264``; older QGC (``VideoManager::_updateSettings``) always built
+                  ``"udp://0.0.0.0:%1".arg(uri)``, so a bare port number works with both
+    resolution    (w, h) of the encoded pictures
+    framerate     frames/s
+    bitrate       bits/s
+    hfov_deg      horizontal field of view (deg)
+    name          ≤ 32 bytes
+    stream_id     1 (the first and only stream; ``count`` 1)
+    running       VIDEO_STREAM_STATUS_FLAGS_RUNNING
+
+    type VIDEO_STREAM_TYPE_RTPUDP, encoding VIDEO_STREAM_ENCODING_H264, rotation 0. QGC asks for
+    VIDEO_STREAM_INFORMATION with MAV_CMD_REQUEST_MESSAGE (param2 0 = all streams) once the
+    camera's CAMERA_INFORMATION has CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM, and handles both messages
+    in ``QGCCameraManager::_mavlinkMessageReceived`` (``_handleVideoStreamInfo``,
+    ``_handleVideoStreamStatus``).
+    """
+
+    port: int
+    resolution: tuple[int, int]
+    framerate: float
+    bitrate: int
+    hfov_deg: float = NAN
+    name: str = "dmtrack"
+    stream_id: int = 1
+    running: bool = True
+
+    def __post_init__(self) -> None:
+        if not 1 <= int(self.port) <= 65535:
+            raise ValueError(f"VideoStreamInfo.port must be 1..65535, got {self.port}")
+        w, h = self.resolution
+        if not (0 < w < 65536 and 0 < h < 65536):
+            raise ValueError(f"VideoStreamInfo.resolution must be in 1..65535, got {self.resolution}")
+        if len(self.name.encode()) > 32:
+            raise ValueError("VideoStreamInfo.name is longer than 32 bytes")
+
+    @property
+    def uri(self) -> str:
+        return str(int(self.port))
+
+    @property
+    def flags(self) -> int:
+        return mavlink.VIDEO_STREAM_STATUS_FLAGS_RUNNING if self.running else 0
+
+    @property
+    def hfov_field(self) -> int:
+        """hfov as the uint16 degrees field (0 = unknown)."""
+        return int(round(self.hfov_deg)) if math.isfinite(self.hfov_deg) and self.hfov_deg > 0 else 0
+
+
 @dataclass(frozen=True)
 class ReportRates:
     """Default stream rates (Hz); 0 disables a stream. MAV_CMD_SET_MESSAGE_INTERVAL overrides them.
@@ -369,8 +436,9 @@ class CameraReporter:
     them packs them with its own source ids, which must be ``identity.sysid`` / ``compid``.
     """
 
-    def __init__(self, identity: CameraIdentity = CameraIdentity()) -> None:
+    def __init__(self, identity: CameraIdentity = CameraIdentity(), video_stream: VideoStreamInfo | None = None) -> None:
         self.identity = identity
+        self.video_stream = video_stream
         self.mav = mavlink.MAVLink(None, srcSystem=identity.sysid, srcComponent=identity.compid)
 
     # -- identity ---------------------------------------------------------------------------------
@@ -395,6 +463,22 @@ class CameraReporter:
             i.flags,
             0,
             _str_bytes(i.cam_definition_uri, 140),
+        )
+
+    # -- video stream -----------------------------------------------------------------------------
+    def video_stream_information(self, info: VideoStreamInfo):
+        """VIDEO_STREAM_INFORMATION (269) of ``info`` (RTP/UDP, H.264; see VideoStreamInfo)."""
+        return self.mav.video_stream_information_encode(
+            int(info.stream_id), 1, mavlink.VIDEO_STREAM_TYPE_RTPUDP, info.flags, float(info.framerate),
+            int(info.resolution[0]), int(info.resolution[1]), int(info.bitrate), 0, info.hfov_field,
+            _str_bytes(info.name, 32), _str_bytes(info.uri, 160), mavlink.VIDEO_STREAM_ENCODING_H264,
+        )
+
+    def video_stream_status(self, info: VideoStreamInfo):
+        """VIDEO_STREAM_STATUS (270) of ``info``."""
+        return self.mav.video_stream_status_encode(
+            int(info.stream_id), info.flags, float(info.framerate), int(info.resolution[0]), int(info.resolution[1]),
+            int(info.bitrate), 0, info.hfov_field,
         )
 
     # -- tracking status --------------------------------------------------------------------------
@@ -487,6 +571,10 @@ class CameraReporter:
                 out.append(self.geo_status(report))
             elif mid == TRACK_LIST_MSG_ID:
                 out.extend(self.track_list(tracks, size, frame, time_usec))
+            elif mid == mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION and self.video_stream is not None:
+                out.append(self.video_stream_information(self.video_stream))
+            elif mid == mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_STATUS and self.video_stream is not None:
+                out.append(self.video_stream_status(self.video_stream))
             else:
                 log.debug("CameraReporter: no builder for message %d", mid)
         return out
