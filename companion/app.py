@@ -57,6 +57,8 @@ class AppConfig:
                    to replay
     camera         camera.yaml (intrinsics, mount, optional latency_s and dist)
     detector       'motion' | 'onnx:model.onnx' | 'dets:det.txt'
+    detector_config  companion.detectors.DetectorConfig (--detector-config FILE, or the detector:
+                   section of --config); None: configs/detector.yaml
     tracker_config tracker YAML (default: the built-in defaults = configs/tracker.yaml)
     out            output folder (tracks.txt, annotated.mp4, companion.tlog, summary.json)
     cmc            camera-motion source: auto | telemetry | image | none
@@ -83,6 +85,10 @@ class AppConfig:
     status_hz      CAMERA_TRACKING_IMAGE_STATUS rate
     loop           live mode on a file: start again at its end
     hfov_deg       without --camera: the horizontal field of view of the assumed camera
+    stream         udp:HOST:PORT: the frames the tracker saw as H.264 RTP to the ground station
+                   (companion.outputs.stream), advertised by VIDEO_STREAM_INFORMATION; None = off
+    stream_overlay, stream_width, stream_bitrate, stream_gop   StreamConfig's overlay, width,
+                   bitrate, gop
     """
 
     video: str | None = None
@@ -90,6 +96,7 @@ class AppConfig:
     mav: str | None = None
     camera: str | None = None
     detector: str = "motion"
+    detector_config: object = None   # companion.detectors.DetectorConfig; None: configs/detector.yaml
     tracker_config: str | None = None
     out: str | None = "out"
     cmc: str = "auto"
@@ -114,6 +121,11 @@ class AppConfig:
     status_hz: float = 10.0
     loop: bool = False
     hfov_deg: float = 60.0
+    stream: str | None = None
+    stream_overlay: bool = True
+    stream_width: int = 0
+    stream_bitrate: int = 2_000_000
+    stream_gop: int = 15
 
     def __post_init__(self) -> None:
         if self.follow not in FOLLOW_MODES:
@@ -159,7 +171,8 @@ class Companion:
     """Owns one run: sources, detector, tracker, MAVLink, outputs (see the module docstring)."""
 
     def __init__(self, config: AppConfig, camera: CameraModel, source, detector, link=None) -> None:
-        from mav.camera_protocol import CameraIdentity, CameraReporter, MessageSchedule, ReportRates
+        from mav.camera_protocol import (VIDEO_STREAM_MSG_IDS, CameraIdentity, CameraReporter, MessageSchedule,
+                                         ReportRates)
         from mav.commands import CommandConfig, CommandHandler
         from mav.follow import FollowConfig, FollowEncoder, SafetyConfig, SafetyGate
         from mav.telemetry import TelemetryConfig, TelemetryStore
@@ -198,9 +211,11 @@ class Companion:
             from dmtrack.geometry.latency import LatencyEstimator
 
             self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
+        self.stream_config, video_info = self._stream_settings()
         self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
-                                       resolution=(camera.width, camera.height), heartbeat_type=config.heartbeat_type)
-        self.reporter = CameraReporter(self.identity)
+                                       resolution=(camera.width, camera.height), heartbeat_type=config.heartbeat_type,
+                                       video_stream=video_info is not None)
+        self.reporter = CameraReporter(self.identity, video_stream=video_info)
         rates = ReportRates(image_status_hz=config.status_hz)
         self.schedule = MessageSchedule(rates.intervals())
         self.signing = None
@@ -211,7 +226,8 @@ class Companion:
         self.commands = CommandHandler(
             CommandConfig(sysid=config.sysid, compid=config.compid, autopilot=tuple(config.autopilot),
                           allowed_senders=parse_senders(config.allowed_senders),
-                          require_signed=config.require_signing),
+                          require_signed=config.require_signing,
+                          requestable=CommandConfig().requestable + (VIDEO_STREAM_MSG_IDS if video_info else ())),
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
         )
         self.target = Target(config.target_config())
@@ -232,6 +248,7 @@ class Companion:
         self._tlog = None
         self._tracks_out = None
         self._video_out = None
+        self._stream_out = None
         self._out = Path(config.out) if config.out else None
         if not self.geometry and config.follow != "off":
             log.warning("follow %s: off until a camera.yaml gives the camera's mount (--camera)", config.follow)
@@ -241,6 +258,22 @@ class Companion:
         return self._result.index
 
     # -- setup ------------------------------------------------------------------------------------
+    def _stream_settings(self):
+        """(StreamConfig, mav.camera_protocol.VideoStreamInfo) for --stream, (None, None) without it."""
+        if not self.config.stream:
+            return None, None
+        from companion.outputs.stream import StreamConfig, stream_size
+        from mav.camera_protocol import VideoStreamInfo
+
+        c = self.config
+        sc = StreamConfig.parse(c.stream, overlay=c.stream_overlay, width=c.stream_width, bitrate=c.stream_bitrate,
+                                gop=c.stream_gop)
+        cam = self.camera
+        hfov = math.degrees(2 * math.atan(cam.width / (2 * cam.fx)))
+        info = VideoStreamInfo(port=sc.port, resolution=stream_size((cam.width, cam.height), sc.width),
+                               framerate=_fps(self.source) or 30.0, bitrate=sc.bitrate, hfov_deg=hfov)
+        return sc, info
+
     def _latency(self) -> tuple[float, bool]:
         """(capture latency to start with, whether to estimate it online)."""
         if self.config.latency == "auto":
@@ -319,10 +352,19 @@ class Companion:
 
             self._video_out = AnnotatedVideoWriter(self._out / "annotated.mp4", fps=_fps(self.source) or 30.0)
 
+    def _open_stream(self) -> None:
+        if self.stream_config is not None:
+            from companion.outputs.stream import VideoStream
+
+            self._stream_out = VideoStream(self.stream_config, self._image_size, self.reporter.video_stream.framerate,
+                                           sdp_path=None if self._out is None else self._out / "stream.sdp",
+                                           log_path=None if self._out is None else self._out / "stream_frames.csv")
+
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> dict:
         """Process the whole source (or max_frames); returns the run summary."""
         self._open_outputs()
+        self._open_stream()
         started = time.perf_counter()
         wall0 = time.monotonic()
         first_frame_time = None
@@ -379,7 +421,7 @@ class Companion:
         report = self._report(status)
         self._send_due(now, report)
         self._follow(status, now)                                                # 6
-        self._write_outputs(frame, status)                                       # 7
+        self._write_outputs(frame, status, time.time() - (time.perf_counter() - arrived))  # 7
         self.stats.frames += measurable  # others count as dropped
         self.stats.latency_ms.append(1000 * (time.perf_counter() - arrived))
         return result.tracks
@@ -550,18 +592,23 @@ class Companion:
                 self._send(self.follow_encoder.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms)), now)
 
     # -- outputs ----------------------------------------------------------------------------------
-    def _write_outputs(self, frame, status: TargetStatus) -> None:
+    def _write_outputs(self, frame, status: TargetStatus, arrived_wall: float | None = None) -> None:
         r = self._result
         if self._tracks_out is not None:
             self._tracks_out.write_frame(frame.index, [r.displayed(t) for t in r.tracks])
-        if self._video_out is not None and (frame.width, frame.height) == self._image_size:
+        if (self._video_out is not None or self._stream_out is not None) and (frame.width, frame.height) == self._image_size:
             text = f"frame {frame.index}  tracks {len(r.tracks)}  target: {status.state.value}"
             if status.track is not None:
                 text += f" #{status.track.track_id}"
             if self.target.reacquisitions:
                 text += f"  re-acquired x{self.target.reacquisitions}"
-            self._video_out.write(frame.image, [r.displayed(t) for t in r.tracks],
-                                  [r.displayed(t) for t in r.lost], self.target.selected_id, text)
+            tracks = [r.displayed(t) for t in r.tracks]
+            lost = [r.displayed(t) for t in r.lost]
+            if self._video_out is not None:
+                self._video_out.write(frame.image, tracks, lost, self.target.selected_id, text)
+            if self._stream_out is not None:  # never blocks: the stream's own thread draws and encodes
+                self._stream_out.submit(frame.index, frame.image, tracks, lost, self.target.selected_id, text,
+                                        t_frame=arrived_wall)
 
     def summary(self) -> dict:
         lat = np.array(self.stats.latency_ms) if self.stats.latency_ms else np.zeros(1)
@@ -593,10 +640,11 @@ class Companion:
             "messages_received": s.messages_received,
             "telemetry": self.store.summary(),
             "link": dict(getattr(self.link, "stats", {}) or {}),
+            "stream": None if self._stream_out is None else self._stream_out.summary(),
         }
 
     def _close_outputs(self, summary: dict) -> None:
-        for out in (self._tracks_out, self._video_out, self._tlog):
+        for out in (self._tracks_out, self._video_out, self._stream_out, self._tlog):
             if out is not None:
                 try:
                     out.close()
