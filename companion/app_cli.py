@@ -13,13 +13,14 @@ import argparse
 import dataclasses
 import json
 import logging
+import math
 import signal
 import sys
 from pathlib import Path
 
 from dmtrack.config import ConfigError, read_yaml
 
-from companion.app import FOLLOW_MODES, AppConfig
+from companion.app import FOLLOW_MODES, AppConfig, parse_senders
 from companion.cli.errors import CliError
 
 log = logging.getLogger("dmtrack-companion")
@@ -32,6 +33,31 @@ def _latency_arg(text: str):
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected 'auto' or seconds, got {text!r}") from None
+
+
+def _int_in(lo: int, hi: int | None):
+    """argparse type: an integer in [lo, hi] (hi None: no upper bound); also checks --config values."""
+    def parse(text) -> int:
+        try:
+            v = int(text) if not isinstance(text, (bool, float)) else None
+        except (TypeError, ValueError):
+            v = None
+        if v is None or v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"expected an integer in {lo}..{hi if hi is not None else ''}, got {text!r}")
+        return v
+    parse.__name__ = "integer"
+    return parse
+
+
+def _positive(text) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text) if not isinstance(text, bool) else math.nan
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,17 +83,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="capture latency: seconds, or auto to estimate it online from the video against the "
                         "telemetry (default: camera.yaml latency_s when present, else auto)")
     p.add_argument("--follow", choices=FOLLOW_MODES, help="follow the selected target with the gimbal or the vehicle (default off)")
-    p.add_argument("--speed", type=float, help="replay pacing, x real time (default: as fast as it runs)")
+    p.add_argument("--speed", type=_positive, help="replay pacing, x real time (default: as fast as it runs)")
     p.add_argument("--no-annotate", dest="annotate", action="store_false", default=None, help="skip the annotated video")
-    p.add_argument("--max-frames", type=int, help="stop after this many frames")
-    p.add_argument("--sysid", type=int, help="our MAVLink system id (default 1, the vehicle's)")
-    p.add_argument("--compid", type=int, help="our component id (default 100, MAV_COMP_ID_CAMERA)")
+    p.add_argument("--max-frames", type=_int_in(1, None), help="stop after this many frames")
+    p.add_argument("--sysid", type=_int_in(1, 255), help="our MAVLink system id (default 1, the vehicle's)")
+    p.add_argument("--compid", type=_int_in(0, 255), help="our component id (default 100, MAV_COMP_ID_CAMERA)")
     p.add_argument("--allowed-senders", nargs="+", metavar="SYSID[:COMPID]",
                    help="who may select/follow/stop: a sysid (any component) or sysid:compid (default 255)")
-    p.add_argument("--beacon-sysid", type=int, help="sysid of the follow beacon = ArduPilot FOLL_SYSID (default 2)")
+    p.add_argument("--beacon-sysid", type=_int_in(1, 255), help="sysid of the follow beacon = ArduPilot FOLL_SYSID (default 2)")
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes or 64 hex chars)")
     p.add_argument("--require-signing", action="store_true", default=None, help="drop unsigned commands")
-    p.add_argument("--status-hz", type=float, help="CAMERA_TRACKING_IMAGE_STATUS rate (default 10)")
+    p.add_argument("--status-hz", type=_positive, help="CAMERA_TRACKING_IMAGE_STATUS rate (default 10)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 
@@ -82,10 +108,10 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         if not isinstance(data, dict):
             raise CliError(f"{args.config}: expected a mapping of options")
         known = {f.name for f in dataclasses.fields(AppConfig)} | {"recording"}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(str(k) for k in data if k not in known)  # YAML keys may be null or numbers
         if unknown:
             raise CliError(f"{args.config}: unknown option(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}")
-        values.update(data)
+        values.update(_checked_options(data, args.config))
     for f in dataclasses.fields(AppConfig):
         v = getattr(args, f.name, None)
         if v is not None:
@@ -118,7 +144,48 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     try:
         return AppConfig(**values)
     except (TypeError, ValueError) as exc:
-        raise CliError(str(exc)) from None
+        raise CliError(f"{args.config}: {exc}" if args.config else str(exc)) from None
+
+
+def _checked_options(data: dict, path: str) -> dict:
+    """--config values checked as the same flag on the command line would be (its argparse type,
+    choices, on/off), so that a wrong type or range is an error naming the file and the field."""
+    actions = {a.dest: a for a in build_parser()._actions}
+    out = {}
+    for key, v in data.items():
+        a = actions.get(key)
+        where = f"{path}: field '{key}'"
+        if key in ("autopilot", "gimbal"):
+            if not (isinstance(v, (list, tuple)) and len(v) == 2
+                    and all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 255 for x in v)):
+                raise CliError(f"{where}: expected [system, component] integers in 0..255, got {v!r}")
+        elif key == "allowed_senders":
+            v = list(v) if isinstance(v, (list, tuple)) else [v]
+            try:
+                parse_senders(v)
+            except ValueError as exc:
+                raise CliError(f"{where}: {exc}") from None
+        elif key == "telemetry" or a is None:
+            pass  # telemetry: checked by telemetry_config_from_dict; AppConfig-only fields by AppConfig
+        elif a.nargs == 0:  # store_true / store_false
+            if not isinstance(v, bool):
+                raise CliError(f"{where}: expected true or false, got {v!r}")
+        elif v is not None:
+            if a.type is None:
+                if not isinstance(v, str):
+                    raise CliError(f"{where}: expected a string, got {v!r}")
+            elif isinstance(v, bool) or (a.type is int and not isinstance(v, int)) \
+                    or (a.type is float and not isinstance(v, (int, float))):
+                raise CliError(f"{where}: expected a number, got {v!r}")
+            else:
+                try:
+                    v = a.type(v)
+                except (argparse.ArgumentTypeError, TypeError, ValueError) as exc:
+                    raise CliError(f"{where}: {exc}") from None
+            if a.choices is not None and v not in a.choices:
+                raise CliError(f"{where}: expected one of {', '.join(map(str, a.choices))}, got {v!r}")
+        out[key] = v
+    return out
 
 
 def open_pipeline(cfg: AppConfig):

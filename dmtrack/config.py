@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -105,6 +106,12 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
         expected = {"float": (int, float), "int": (int,), "str": (str,), "bool": (bool,)}[f.type]
         if isinstance(value, bool) and f.type != "bool" or not isinstance(value, expected):
             raise ConfigError(f"{source}: field '{f.name}' must be {f.type}, got {value!r}")
+        if f.type == "float" and not math.isfinite(value):  # NaN weights reach the assignment solver
+            raise ConfigError(f"{source}: field '{f.name}' must be a finite number, got {value!r}")
+    for name in ("w_iou", "w_trend", "w_penalty", "std_weight_position", "std_weight_velocity"):
+        if getattr(cfg, name) < 0 or name.startswith("std") and getattr(cfg, name) == 0:
+            raise ConfigError(f"{source}: field '{name}' must be {'> 0' if name.startswith('std') else '>= 0'}, "
+                              f"got {getattr(cfg, name)}")
     for name in _UNIT_INTERVAL:
         if not 0.0 <= getattr(cfg, name) <= 1.0:
             raise ConfigError(f"{source}: field '{name}' must be in [0, 1], got {getattr(cfg, name)}")
@@ -147,7 +154,7 @@ def load_tracker_config(path: str | Path | None = None, **overrides: Any) -> Tra
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a mapping of tracker settings")
         known = {f.name for f in fields(TrackerConfig)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted((str(k) for k in data if k not in known))  # YAML keys may be null or numbers
         if unknown:
             raise ConfigError(f"{path}: unknown field(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}")
         values.update(data)

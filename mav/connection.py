@@ -240,7 +240,12 @@ class MavLink:
             elif spec.kind == "tcp":
                 conn = mavutil.mavlink_connection(spec.device, retries=0, reconnect_delay=0, **kw)
             elif spec.kind == "tlog":
-                conn = mavutil.mavlink_connection(spec.device, robust_parsing=True, **kw)
+                # the streaming reader, not mavlink_connection: that one picks pymavlink's mmap
+                # reader, whose up-front index of the file crashes on random bytes (AttributeError
+                # in mavmmaplog.init_arrays), and by the path alone DFReader (.bin/.log) or
+                # mavchildexec, which *executes* a file under a folder called bin/
+                conn = mavutil.mavlogfile(spec.device, robust_parsing=True, source_system=self.source_system,
+                                          source_component=self.source_component)
             else:
                 conn = mavutil.mavlink_connection(spec.device, **kw)
         except RuntimeError:

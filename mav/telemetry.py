@@ -1024,7 +1024,7 @@ def telemetry_config_from_dict(data: dict | None, file=None) -> TelemetryConfig:
 
     def build(cls, d, prefix):
         names = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - set(names))
+        unknown = sorted((str(k) for k in d if k not in names))  # YAML keys may be null or numbers
         if unknown:
             raise ConfigError(f"{where}{prefix}{unknown[0]}: unknown key (valid: {', '.join(sorted(names))})")
         kw = {}

@@ -60,8 +60,9 @@ def run(args) -> int:
         if args.motion:
             over["model"] = dataclasses.replace(cfg.model, predictor=args.motion)
         cfg = dataclasses.replace(cfg, **over)
-    except (OSError, ValueError) as exc:
-        raise CliError(f"config: {exc}") from exc
+    except (OSError, ValueError, TypeError) as exc:  # TypeError: a YAML value of the wrong type
+        msg = str(exc)
+        raise CliError(msg if args.config and args.config in msg else f"{args.config or 'config'}: {msg}") from None
     meta = {
         "command": "dmtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["train"] else "dmtrack train (API)",
         "data": list(args.data),

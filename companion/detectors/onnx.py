@@ -150,7 +150,11 @@ class OnnxDetector(Detector):
         if self.config.threads:
             opts.intra_op_num_threads = int(self.config.threads)
             opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(self.path), sess_options=opts, providers=["CPUExecutionProvider"])
+        try:
+            self.session = ort.InferenceSession(str(self.path), sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # noqa: BLE001 - onnxruntime's InvalidProtobuf / InvalidGraph / Fail ... are not ValueErrors
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ValueError(f"{self.path}: not a loadable ONNX model ({first})") from None
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         shape = list(inp.shape)

@@ -9,12 +9,12 @@ Both readers return an :class:`AttitudeLog` on a common footing:
 
 ULog: ``vehicle_attitude.q[0..3]`` is the Hamilton quaternion (w, x, y, z) body→NED (PX4), the
 velocity comes from ``vehicle_local_position.vx/vy/vz``. tlog: ATTITUDE roll/pitch/yaw and
-LOCAL_POSITION_NED vx/vy/vz (read through ``pymavlink.mavutil.mavlink_connection``).
+LOCAL_POSITION_NED vx/vy/vz (read with ``mav.logs.iter_tlog``, the companion's replay reader).
 """
 from __future__ import annotations
 
 import logging
-import os
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,21 +66,26 @@ def read_ulog_attitude(path: str | Path) -> AttitudeLog:
         from pyulog import ULog
     except ImportError as exc:  # optional dependency (extra "ulog")
         raise ImportError("reading .ulg files needs pyulog (pip install pyulog)") from exc
-    ulog = ULog(str(path), ["vehicle_attitude", "vehicle_local_position"])
+    try:
+        ulog = ULog(str(path), ["vehicle_attitude", "vehicle_local_position"])
+    except Exception as exc:  # noqa: BLE001 - pyulog raises many types on a bad file (as mav.logs.read_ulog)
+        raise ValueError(f"{path}: not a readable ULog ({type(exc).__name__}: {exc})") from None
     att = [d for d in ulog.data_list if d.name == "vehicle_attitude" and d.multi_id == 0]
-    if not att:
-        raise ValueError(f"{path}: no vehicle_attitude topic")
+    if not att or any(f"q[{i}]" not in att[0].data for i in range(4)):
+        raise ValueError(f"{path}: no vehicle_attitude topic with q[0..3]")
     a = att[0].data
     t = a["timestamp"].astype(np.float64) * 1e-6
     q = np.stack([a[f"q[{i}]"] for i in range(4)], axis=1).astype(np.float64)
-    ok = np.linalg.norm(q, axis=1) > 0.5
+    ok = np.isfinite(t) & np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
     t, q = t[ok], q[ok]
+    if len(t) < 2:
+        raise ValueError(f"{path}: field 'vehicle_attitude.q': fewer than two valid samples")
     roll, pitch, yaw = matrix_to_euler(quat_to_matrix(q))
     rpy = np.stack([roll, pitch, np.unwrap(yaw)], axis=1)
     t0 = t[0]
     vel_t = vel = None
     lp = [d for d in ulog.data_list if d.name == "vehicle_local_position" and d.multi_id == 0]
-    if lp:
+    if lp and all(k in lp[0].data for k in ("timestamp", "vx", "vy", "vz")):
         d = lp[0].data
         vt = d["timestamp"].astype(np.float64) * 1e-6
         v = np.stack([d["vx"], d["vy"], d["vz"]], axis=1).astype(np.float64)
@@ -92,28 +97,24 @@ def read_ulog_attitude(path: str | Path) -> AttitudeLog:
 
 def read_tlog_attitude(path: str | Path) -> AttitudeLog:
     """ATTITUDE + LOCAL_POSITION_NED from a MAVLink tlog (first system that sends ATTITUDE)."""
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
+    from mav.logs import iter_tlog  # the streaming reader the companion replays with (corrupt bytes skipped)
 
-    conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
     att, vel = [], []
     sysid = None
-    try:
-        while True:
-            m = conn.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED"])
-            if m is None:
-                break
-            src = m.get_srcSystem()
-            if sysid is None and m.get_type() == "ATTITUDE":
-                sysid = src
-            if src != sysid:
-                continue
-            if m.get_type() == "ATTITUDE":
-                att.append((m.time_boot_ms * 1e-3, m.roll, m.pitch, m.yaw))
-            else:
-                vel.append((m.time_boot_ms * 1e-3, m.vx, m.vy, m.vz))
-    finally:
-        conn.close()
+    for m in iter_tlog(path):
+        kind = m.get_type()
+        if kind not in ("ATTITUDE", "LOCAL_POSITION_NED"):
+            continue
+        src = m.get_srcSystem()
+        if sysid is None and kind == "ATTITUDE":
+            sysid = src
+        if src != sysid:
+            continue
+        if kind == "ATTITUDE":
+            att.append((m.time_boot_ms * 1e-3, m.roll, m.pitch, m.yaw))
+        else:
+            vel.append((m.time_boot_ms * 1e-3, m.vx, m.vy, m.vz))
+    att = [a for a in att if all(math.isfinite(v) for v in a)]
     if len(att) < 2:
         raise ValueError(f"{path}: fewer than two ATTITUDE messages")
     a = np.asarray(att)

@@ -85,7 +85,7 @@ def visdrone_sequence_data(gt: FrameTable, res: FrameTable, name: str = "") -> d
         gt_c, res_c = gt.select(gt.cls == cls_id), res.select(res.cls == cls_id)
         if not len(gt_c):
             continue
-        metrics.check_unique_ids(gt_c, f"{name} gt {cls_name}")
+        metrics.check_unique_ids(gt_c, f"{name} gt {cls_name} {gt.source}".strip())
         metrics.check_unique_ids(res_c, f"{name} results {cls_name} {res.source}".strip())
         out[cls_name] = metrics.sequence_data(gt_c, res_c, num_frames)
     return out

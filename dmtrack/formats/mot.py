@@ -158,7 +158,8 @@ def write_mot_results(path: str | Path, rows) -> int:
 
 
 class MotResultWriter:
-    """Streams results frame by frame: each call writes complete lines and flushes.
+    """Streams results frame by frame: each call writes complete lines and flushes. Used as a
+    context manager, an exception inside the block removes the file (no partial results).
 
     >>> with MotResultWriter("out/seq.txt") as w:
     ...     w.write_frame(1, tracks)
@@ -194,5 +195,7 @@ class MotResultWriter:
     def __enter__(self) -> "MotResultWriter":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *_) -> None:
         self.close()
+        if exc_type is not None:  # a failed run leaves no partial results that look complete
+            self.path.unlink(missing_ok=True)

@@ -13,7 +13,8 @@ the same network (training supervises x_mam on its own as well, see dmtrack.trai
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, fields
 
 import torch
 from torch import nn
@@ -46,6 +47,14 @@ class MotionNetConfig:
     def __post_init__(self) -> None:
         if self.predictor not in PREDICTORS:
             raise ValueError(f"unknown predictor {self.predictor!r}; valid: {', '.join(PREDICTORS)}")
+        for f in fields(self):  # every other field is a positive size, sigma_eps a positive number
+            v = getattr(self, f.name)
+            if f.name == "predictor":
+                continue
+            ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+                  if f.name == "sigma_eps" else isinstance(v, int) and not isinstance(v, bool) and v >= 1)
+            if not ok:
+                raise ValueError(f"MotionNetConfig.{f.name} must be {'a number > 0' if f.name == 'sigma_eps' else 'an integer >= 1'}, got {v!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
