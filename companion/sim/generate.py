@@ -405,7 +405,8 @@ def generate(cfg: ScenarioConfig, out_dir: str | Path, progress=None) -> Recordi
 
 def generate_trajectories(cfg: ScenarioConfig, out_dir: str | Path, n_sequences: int, progress=None) -> list[Path]:
     """Trajectories-only mode: ``n_sequences`` short sequences (seeds seed, seed+1, …), each
-    ``<out>/<preset>_<seed>/gt/gt.txt`` (MOT17), no texture, video, tlog or detections."""
+    ``<out>/<preset>_<seed>/gt/gt.txt`` (MOT17) and a small ``meta.json`` (generator, preset, seed,
+    frames: what :mod:`dmtrack.splits` reads), no texture, video, tlog or detections."""
     out = []
     root = Path(out_dir)
     for k in range(int(n_sequences)):
@@ -418,6 +419,9 @@ def generate_trajectories(cfg: ScenarioConfig, out_dir: str | Path, n_sequences:
             for k2 in np.argsort(sc.targets.ids[tr.index]):
                 rows.append((f + 1, int(sc.targets.ids[tr.index[k2]]), tr.box[k2], float(tr.visibility[k2])))
         writers.write_gt(d / "gt.txt", rows)
+        meta = {"generator": "companion.sim", "mode": "trajectories", "preset": c.preset, "seed": c.seed,
+                "frames": c.frames, "fps": c.fps, "command": c.command_line}
+        (d.parent / "meta.json").write_text(json.dumps(meta, indent=2))
         out.append(d / "gt.txt")
         if progress is not None:
             progress.update(1)

@@ -7,8 +7,12 @@ uavdt     a *_gt_whole.txt / *_gt.txt file or a folder holding them
 sim       a recording (gt/gt.txt) or a folder of recordings made by `dmtrack-sim`
 
 Each object id becomes one track per run of consecutive frames (a frame gap splits it); tracks
-shorter than MIN_TRACK frames are dropped. The MOT15 TUD sequences are evaluation data and are
-refused.
+shorter than MIN_TRACK frames are dropped.
+
+The split (:mod:`dmtrack.splits`) is enforced here: the MOT15 TUD sequences are evaluation data,
+and a generated recording (``meta.json`` from ``companion.sim``, whatever KIND it is passed as)
+must have a seed in the ``train`` range; tune, test and out-of-range seeds are refused, naming
+the recording. ``sim:`` data must carry that meta.json (its split cannot be known otherwise).
 """
 from __future__ import annotations
 
@@ -17,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from dmtrack.boxes import xyxy_to_state
+from dmtrack.splits import EVAL_ONLY, SPLITS, recording_seed, recording_split
 
 KINDS = ("mot", "visdrone", "uavdt", "sim")
 MIN_TRACK = 3
-EVAL_ONLY = ("TUD-Campus", "TUD-Stadtmitte")  # MOT15 pair kept for evaluation: never train on it
 
 
 class DataError(ValueError):
@@ -80,14 +84,33 @@ def tracks_from_rows(frame: np.ndarray, ids: np.ndarray, xyxy: np.ndarray, min_l
     return out
 
 
+def check_split(kind: str, f: Path) -> None:
+    """DataError unless the recording holding gt file ``f`` may be trained on (module docstring)."""
+    if any(name in part for part in f.resolve().parts for name in EVAL_ONLY):
+        raise DataError(f"{f}: MOT15 {'/'.join(EVAL_ONLY)} is evaluation data; never train on it")
+    if kind not in ("mot", "sim"):
+        return
+    root = f.parent.parent if f.parent.name == "gt" else f.parent
+    try:
+        split = recording_split(root)
+    except ValueError as exc:  # a generated recording with a seed in no split, or a bad meta.json
+        raise DataError(f"recording {root}: {exc}; training takes train seeds "
+                        f"{SPLITS['train'][0]}–{SPLITS['train'][1]} only") from exc
+    if split in ("tune", "test"):
+        raise DataError(f"recording {root}: seed {recording_seed(root)} is in the {split} split; training never "
+                        f"sees tune or test (train seeds are {SPLITS['train'][0]}–{SPLITS['train'][1]}, dmtrack/splits.py)")
+    if kind == "sim" and split is None:
+        raise DataError(f"recording {root}: no meta.json from companion.sim, so its seed and split are unknown; "
+                        f"regenerate it with dmtrack-sim (train seeds {SPLITS['train'][0]}–{SPLITS['train'][1]})")
+
+
 def load_tracks(specs: list[str]) -> tuple[list[np.ndarray], list[str]]:
     """-> (tracks, files used). Raises DataError on a bad spec, missing data or evaluation data."""
     tracks, used = [], []
     for spec in specs:
         kind, path = parse_spec(spec)
         for f in _files(kind, path):
-            if any(name in part for part in f.resolve().parts for name in EVAL_ONLY):
-                raise DataError(f"{f}: MOT15 {'/'.join(EVAL_ONLY)} is evaluation data; never train on it")
+            check_split(kind, f)
             try:
                 tracks += tracks_from_rows(*_read(kind, f))
             except ValueError as exc:  # FormatError is a ValueError naming file and line

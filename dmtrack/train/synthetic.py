@@ -3,13 +3,17 @@ recording generator, companion/sim / `dmtrack-sim`).
 
 Image-plane unicycle tracks: piecewise constant turn rate and speed with smooth braking and
 acceleration, slowly changing box size; written as sim-style recordings (<dir>/<seq>/gt/gt.txt,
-MOT layout frame,id,x,y,w,h,1,-1,-1,-1).
+MOT layout frame,id,x,y,w,h,1,-1,-1,-1, and a generator-style meta.json whose seed is in the
+``train`` split of :mod:`dmtrack.splits`, or the split asked for).
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
+
+from dmtrack.splits import GENERATOR, seeds_of
 
 
 def synthetic_tracks(n_tracks: int, length: int = 60, seed: int = 0) -> list[np.ndarray]:
@@ -37,9 +41,12 @@ def synthetic_tracks(n_tracks: int, length: int = 60, seed: int = 0) -> list[np.
     return out
 
 
-def write_recordings(root: str | Path, n_seq: int = 2, n_tracks: int = 10, length: int = 60, seed: int = 0) -> Path:
-    """Write n_seq sim-style recordings under root; returns root."""
+def write_recordings(root: str | Path, n_seq: int = 2, n_tracks: int = 10, length: int = 60, seed: int = 0,
+                     split: str = "train") -> Path:
+    """Write n_seq sim-style recordings under root (meta.json seeds: the n_seq seeds of ``split``
+    after offset seed·n_seq); returns root."""
     root = Path(root)
+    split_seeds = seeds_of(split, n_seq, offset=seed * n_seq)
     for s in range(n_seq):
         tracks = synthetic_tracks(n_tracks, length, seed * 1000 + s)
         lines = []
@@ -50,4 +57,6 @@ def write_recordings(root: str | Path, n_seq: int = 2, n_tracks: int = 10, lengt
         gt = root / f"seq{s:03d}" / "gt" / "gt.txt"
         gt.parent.mkdir(parents=True, exist_ok=True)
         gt.write_text("\n".join(lines) + "\n")
+        meta = {"generator": GENERATOR, "preset": "synthetic", "seed": split_seeds[s], "frames": length}
+        (gt.parent.parent / "meta.json").write_text(json.dumps(meta))
     return root
