@@ -22,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     p.add_argument("--fps", type=float)
+    p.add_argument("--detector", choices=("clean", "visdrone"),
+                   help="detector-noise model (default: the preset's, clean; see companion.sim.detector)")
     p.add_argument("--delay", type=float, help="true capture delay in seconds (meta.json capture_delay_s)")
     p.add_argument("--no-video", action="store_true", help="skip rendering: gt/det/tlog/frames only (fast)")
     p.add_argument("--noise-off", action="store_true", help="no telemetry/detector/sensor noise, no frame jitter")
@@ -50,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
         for k in ("width", "height", "fps"):
             if getattr(args, k) is not None:
                 over[k] = getattr(args, k)
+        if args.detector is not None:
+            over["detector"] = args.detector
         if args.delay is not None:
             over["capture_delay_s"] = args.delay
         if args.attitude_from:

@@ -16,6 +16,9 @@ __all__ = [
     "GimbalSpec",
     "TargetSpec",
     "DetectorNoise",
+    "VisDroneDetector",
+    "DETECTOR_MODELS",
+    "detector_model",
     "TelemetryNoise",
     "RenderSpec",
     "GcsCommand",
@@ -27,7 +30,9 @@ __all__ = [
 class FlightSpec:
     """The vehicle's path and attitude.
 
-    kind            hover | survey | highway | orbit | aggressive
+    kind            hover | drift | survey | highway | orbit | aggressive
+                    (drift: constant course heading_deg at speed_mps, nose fixed on that
+                    course, plus the hover wander: a slowly drifting camera over a city)
     altitude_m      height above the ground plane (down = -altitude_m)
     speed_mps       cruise ground speed (survey/highway/aggressive), tangential speed for orbit
     heading_deg     initial course (0 north, 90 east)
@@ -38,6 +43,10 @@ class FlightSpec:
     roll_steps_deg  abrupt roll/pitch disturbance amplitude (aggressive)
     vibration_deg   amplitude of the airframe vibration (sum of sinusoids 6–14 Hz + noise)
     accel_mps2      peak longitudinal acceleration of speed changes (aggressive)
+    yaw_osc_deg     amplitude A of a sinusoidal yaw oscillation added to the commanded yaw (any
+                    kind; 0 = none): ψ += A sin(2π τ / T + φ), peak yaw rate 2π A / T
+    yaw_osc_period_s  its period T
+    yaw_rate_dps    a constant extra yaw rate (slow rotation in place; any kind)
     """
 
     kind: str = "hover"
@@ -51,6 +60,18 @@ class FlightSpec:
     roll_steps_deg: float = 0.0
     vibration_deg: float = 0.05
     accel_mps2: float = 0.0
+    yaw_osc_deg: float = 0.0
+    yaw_osc_period_s: float = 6.0
+    yaw_rate_dps: float = 0.0
+
+    def __post_init__(self):
+        if self.kind not in FLIGHT_KINDS:
+            raise ValueError(f"flight kind {self.kind!r}; valid: {', '.join(FLIGHT_KINDS)}")
+        if self.yaw_osc_period_s <= 0:
+            raise ValueError(f"yaw_osc_period_s must be > 0, got {self.yaw_osc_period_s}")
+
+
+FLIGHT_KINDS = ("hover", "drift", "survey", "highway", "orbit", "aggressive")
 
 
 @dataclass(frozen=True)
@@ -121,6 +142,70 @@ class DetectorNoise:
     fp_per_frame: float = 2.0
     low_score_share: float = 0.25
 
+    model = "clean"   # class attribute: the name in DETECTOR_MODELS / meta.json
+
+
+@dataclass(frozen=True)
+class VisDroneDetector:
+    """A VisDrone-like detector (a second model of different structure, see
+    :mod:`companion.sim.detector`): per-object hardness, Markov-correlated misses instead of
+    dropouts, scores of true and false boxes drawn from overlapping distributions, jitter with a
+    constant pixel term (relatively larger on small objects) that is correlated over time, and
+    false positives half of which fire on fixed ground clutter (so they move with the camera).
+
+    enabled          False: det.txt = gt boxes with score 1 (noise off)
+    p_max            detection probability of a large, fully visible, average object
+    size_half_px     box size sqrt(w h) at which p_size = 1/2: p_size = 1 / (1 + (s_half / s)^size_power)
+    size_power       steepness of that curve
+    occlusion_power  p *= (1 - occlusion)^occlusion_power
+    hardness_sigma   σ of a per-object log-odds offset drawn once (some objects are always hard)
+    persistence      ρ of the two-state detect/miss Markov chain whose stationary share is p:
+                     P(det | det before) = p + ρ(1 - p), P(det | missed before) = p(1 - ρ)
+    jitter_rel, jitter_px  centre σ = jitter_rel · s + jitter_px (px)
+    size_rel, size_px      width/height log-normal σ = size_rel + size_px / s
+    jitter_corr      AR(1) correlation of an object's jitter from frame to frame
+    score_true       mean log-odds of a true box's score at s = 20 px
+    score_size_gain  log-odds gain per doubling of the box size (small boxes score lower)
+    score_fp         mean log-odds of a false positive's score
+    score_sigma      σ of both log-odds (the two distributions overlap)
+    fp_per_frame     mean false positives per frame (Poisson, over both kinds)
+    fp_ground_share  share of them on fixed ground clutter sites (trees, roof objects), persistent
+    fp_size_px       median size of a random false positive
+    """
+
+    enabled: bool = True
+    p_max: float = 0.95
+    size_half_px: float = 9.0
+    size_power: float = 2.5
+    occlusion_power: float = 1.0
+    hardness_sigma: float = 0.9
+    persistence: float = 0.75
+    jitter_rel: float = 0.05
+    jitter_px: float = 1.2
+    size_rel: float = 0.07
+    size_px: float = 1.5
+    jitter_corr: float = 0.6
+    score_true: float = 0.3
+    score_size_gain: float = 0.5
+    score_fp: float = -0.7
+    score_sigma: float = 1.0
+    fp_per_frame: float = 6.5
+    fp_ground_share: float = 0.5
+    fp_size_px: float = 14.0
+
+    model = "visdrone"
+
+
+#: detector model name -> its spec class (defaults = the model)
+DETECTOR_MODELS = {"clean": DetectorNoise, "visdrone": VisDroneDetector}
+
+
+def detector_model(name: str):
+    """The default spec of detector model ``name`` (ValueError lists the valid names)."""
+    if name not in DETECTOR_MODELS:
+        raise ValueError(f"unknown detector model {name!r}; valid: {', '.join(DETECTOR_MODELS)}")
+    return DETECTOR_MODELS[name]()
+
 
 @dataclass(frozen=True)
 class TelemetryNoise:
@@ -180,7 +265,11 @@ class GcsCommand:
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """Everything a recording depends on (with ``seed``)."""
+    """Everything a recording depends on (with ``seed``).
+
+    ``detector`` is a :class:`DetectorNoise` ("clean", the default) or :class:`VisDroneDetector`
+    spec; a model name ("clean" | "visdrone") is accepted and replaced by that model's defaults.
+    """
 
     preset: str = "hover"
     seed: int = 0
@@ -197,7 +286,7 @@ class ScenarioConfig:
     flight: FlightSpec = field(default_factory=FlightSpec)
     gimbal: GimbalSpec | None = None
     targets: TargetSpec = field(default_factory=TargetSpec)
-    detector: DetectorNoise = field(default_factory=DetectorNoise)
+    detector: DetectorNoise | VisDroneDetector = field(default_factory=DetectorNoise)
     telemetry: TelemetryNoise = field(default_factory=TelemetryNoise)
     render: RenderSpec = field(default_factory=RenderSpec)
     attitude_rate_hz: float = 50.0
@@ -214,6 +303,12 @@ class ScenarioConfig:
     attitude_offset_s: float = 0.0
     video: bool = True
     command_line: str | None = None
+
+    def __post_init__(self):
+        if isinstance(self.detector, str):
+            object.__setattr__(self, "detector", detector_model(self.detector))
+        if self.fps <= 0:
+            raise ValueError(f"fps must be > 0, got {self.fps}")
 
     def with_(self, **kw) -> "ScenarioConfig":
         """A copy with fields replaced (nested specs are replaced whole)."""

@@ -11,7 +11,9 @@ Model
    axis is ``z_b = -f / |f|`` (thrust along -z_b), and with the commanded yaw ψ
    ``y_b = normalise(z_b × [cos ψ, sin ψ, 0])``, ``x_b = y_b × z_b``, ``R_ned_body = [x_b y_b z_b]``.
 3. Disturbances on top: ``R = R_fly · Rzyx(vibration + steps)``, where vibration is a sum of
-   6–14 Hz sinusoids and steps are abrupt (~0.12 s rise) yaw/roll/pitch changes (aggressive).
+   6–14 Hz sinusoids and steps are abrupt (~0.12 s rise) yaw/roll/pitch changes (any kind with
+   yaw_steps_deg / roll_steps_deg); the commanded yaw may carry a sinusoidal oscillation
+   (yaw_osc_deg, yaw_osc_period_s) and a constant rate (yaw_rate_dps).
 4. Real-attitude mode replaces 2–3 with the log's roll/pitch/yaw, and 1's velocity with the log's
    horizontal velocity where the log has one.
 5. A gimbal holds an earth-frame camera attitude (pitch, and yaw following the vehicle through a
@@ -125,6 +127,8 @@ def _course_speed_profile(cfg: ScenarioConfig, t: np.ndarray, rng: np.random.Gen
     n = len(t)
     if fl.kind == "hover":
         return np.full(n, chi0), np.zeros(n)
+    if fl.kind == "drift":
+        return np.full(n, chi0), np.full(n, fl.speed_mps)
     if fl.kind == "highway":
         v = fl.speed_mps * (1 + 0.08 * smooth_noise(rng, t, 1.0, 0.02, 0.1, 3))
         chi = chi0 + math.radians(1.0) * smooth_noise(rng, t, 1.0, 0.02, 0.08, 3)
@@ -158,7 +162,7 @@ def _course_speed_profile(cfg: ScenarioConfig, t: np.ndarray, rng: np.random.Gen
         chi_rate = math.radians(25.0) * smooth_noise(rng, t, 1.0, 0.05, 0.3, 4)
         chi = chi0 + np.cumsum(chi_rate) * DT
         return chi, v
-    raise ValueError(f"unknown flight kind {fl.kind!r}; valid: hover, survey, highway, orbit, aggressive")
+    raise ValueError(f"unknown flight kind {fl.kind!r}; valid: hover, drift, survey, highway, orbit, aggressive")
 
 
 def _steps(rng: np.random.Generator, t: np.ndarray, amplitude: float, every_s: float, rise_s: float = 0.12) -> np.ndarray:
@@ -252,7 +256,7 @@ def build_trajectory(
         i0 = int(np.argmin(np.abs(t)))
         pos -= pos[i0]
         pos[:, 2] = -alt
-        if fl.kind == "hover":
+        if fl.kind in ("hover", "drift"):
             pos[:, 0] += smooth_noise(rng, t, fl.hover_drift_m, 0.03, 0.2, 4)
             pos[:, 1] += smooth_noise(rng, t, fl.hover_drift_m, 0.03, 0.2, 4)
             pos[:, 2] += smooth_noise(rng, t, fl.hover_drift_m * 0.5, 0.03, 0.2, 3)
@@ -270,6 +274,9 @@ def build_trajectory(
     else:
         acc = _gauss_lowpass(np.gradient(vel, DT, axis=0), 0.08)
         yaw = yaw_cmd + math.radians(1.0) * _steps(rng, t, fl.yaw_steps_deg, fl.yaw_step_every_s)
+        if fl.yaw_osc_deg > 0:  # drawn only when used: presets without it keep their streams
+            yaw = yaw + math.radians(fl.yaw_osc_deg) * np.sin(2 * np.pi * t / fl.yaw_osc_period_s + rng.uniform(0, 2 * np.pi))
+        yaw = yaw + math.radians(fl.yaw_rate_dps) * (t - t[0])
         R_fly = _attitude_from_accel(acc, yaw)
         vib = math.radians(fl.vibration_deg)
         d_roll = vib * smooth_noise(rng, t, 1.0, 6.0, 14.0, 5) + math.radians(1.0) * _pulses(

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.sim.config import GcsCommand, ScenarioConfig
+from companion.sim.config import GcsCommand, ScenarioConfig, VisDroneDetector
 from companion.sim.detector import simulate_detections
 from companion.sim.flight import Trajectory, build_trajectory
 from companion.sim.reallog import read_attitude_log
@@ -35,7 +35,8 @@ from companion.sim.scene import Layout, build_layout, render_texture
 from companion.sim.targets import CATEGORY_NAMES, TargetSet, box_corners, simulate_targets
 from companion.sim.visibility import FrameTruth, annotate_frame, project_region
 from companion.sim import writers
-from dmtrack.geometry.camera import C0, CameraModel, save_camera_yaml
+from dmtrack.splits import split_of
+from dmtrack.geometry.camera import C0, CameraModel, project_with_depth, save_camera_yaml
 from dmtrack.geometry.rotations import quat_to_matrix
 
 log = logging.getLogger(__name__)
@@ -193,6 +194,35 @@ def build_scenario(cfg: ScenarioConfig, with_texture: bool = True) -> tuple[Scen
     return sc, texture
 
 
+CLUTTER_M2_PER_SITE = 250.0  # one random ground-clutter site per this many m² of the scene
+
+
+def ground_clutter(sc: Scenario, rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Fixed ground objects a detector mistakes for targets (visdrone model): the scene's trees
+    (size = crown diameter) and random sites (one per CLUTTER_M2_PER_SITE m², log-normal size
+    around 2 m, aspect ratio log-normal σ 0.3), projected into every frame. Returns per frame
+    (site ids (K,), xyxy (K, 4)) of the sites whose box centre is in the image."""
+    n0, n1, e0, e1 = sc.layout.region
+    n_rand = int((n1 - n0) * (e1 - e0) / CLUTTER_M2_PER_SITE)
+    trees = np.asarray(sc.layout.trees, float).reshape(-1, 3)
+    ne = np.concatenate([trees[:, :2], np.column_stack([rng.uniform(n0, n1, n_rand), rng.uniform(e0, e1, n_rand)])])
+    size = np.concatenate([np.clip(2 * trees[:, 2], 1.5, 6.0), np.exp(rng.normal(math.log(2.0), 0.4, n_rand))])
+    ar = np.exp(rng.normal(0, 0.3, len(ne)))
+    pts = np.column_stack([ne, np.zeros(len(ne))])
+    fx = sc.camera.K[0, 0]
+    W, H = sc.cfg.width, sc.cfg.height
+    out = []
+    for f in range(sc.cfg.frames):
+        uv, z = project_with_depth(sc.camera.K, pts, sc.cam_pos[f], sc.cam_R[f])
+        ok = (z > 1.0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        idx = np.flatnonzero(ok)
+        px = size[idx] * fx / z[idx]
+        hw, hh = px * np.sqrt(ar[idx]) / 2, px / np.sqrt(ar[idx]) / 2
+        c = uv[idx]
+        out.append((idx, np.column_stack([c[:, 0] - hw, c[:, 1] - hh, c[:, 0] + hw, c[:, 1] + hh])))
+    return out
+
+
 def _resolve_commands(sc: Scenario) -> list[dict]:
     """GCS commands → COMMAND_LONG parameters from the gt box of the named target at that frame."""
     cfg = sc.cfg
@@ -236,6 +266,7 @@ def _write_text_outputs(sc: Scenario, root: Path) -> dict:
     T = sc.targets
     (root / "gt").mkdir(parents=True, exist_ok=True)
     writers.write_frames_csv(root / "frames.csv", cfg.unix_start + sc.stamps)
+    writers.write_seqinfo(root / "seqinfo.ini", root.name, cfg.fps, cfg.frames, cfg.width, cfg.height)
     gt_rows, vd_rows, world_rows, b3_rows, ig_rows = [], [], [], [], []
     for f, tr in enumerate(sc.truth):
         fr = f + 1
@@ -255,7 +286,11 @@ def _write_text_outputs(sc: Scenario, root: Path) -> dict:
     writers.write_gt_world(root / "gt_world.csv", world_rows)
     writers.write_boxes3d(root / "gt_boxes3d.csv", b3_rows)
     ids_of = [T.ids[tr.index] for tr in sc.truth]
-    det, dstats = simulate_detections(sc.truth, ids_of, cfg.detector, cfg.width, cfg.height, sc.rngs["detector"])
+    clutter = None
+    if isinstance(cfg.detector, VisDroneDetector) and cfg.detector.enabled:
+        clutter = ground_clutter(sc, sc.rngs["detector"])
+    det, dstats = simulate_detections(sc.truth, ids_of, cfg.detector, cfg.width, cfg.height, sc.rngs["detector"],
+                                      clutter)
     writers.write_det(root / "det.txt", det)
     sizes = np.array([math.sqrt(max((b[2] - b[0]) * (b[3] - b[1]), 0)) for _, _, b, _ in gt_rows]) if gt_rows else np.zeros(0)
     per_frame = np.array([len(tr.index) for tr in sc.truth])
@@ -329,6 +364,14 @@ def _render_video(sc: Scenario, texture, root: Path, progress=None) -> dict:
     return {"render_encode_fps": cfg.frames / dt if dt > 0 else float("inf")}
 
 
+def split_name(seed: int) -> str | None:
+    """The seed's split (dmtrack.splits), None for a seed in no split."""
+    try:
+        return split_of(seed)
+    except ValueError:
+        return None
+
+
 def _json_default(o):
     if isinstance(o, (np.integer,)):
         return int(o)
@@ -366,9 +409,11 @@ def generate(cfg: ScenarioConfig, out_dir: str | Path, progress=None) -> Recordi
         "seed": cfg.seed,
         "frames": cfg.frames,
         "fps": cfg.fps,
+        "split": split_name(cfg.seed),
         "width": cfg.width,
         "height": cfg.height,
         "capture_delay_s": cfg.capture_delay_s,
+        "detector_model": cfg.detector.model,
         "unix_start": cfg.unix_start,
         "boot_unix": facts["boot_unix"],
         "telemetry_start_unix": cfg.unix_start + sc.t0,

@@ -9,8 +9,27 @@
 | aggressive         | 40 m, yaw/roll steps, vibration, accel.  | fixed, 65° below horizon    | 60 ms |
 | orbit_gimbal       | 70 m circle, nose along the track        | gimbal flag 64, looks at POI| 35 ms |
 | aggressive_gimbal  | as aggressive                            | gimbal flag 32, -60° follow | 80 ms |
+| city_drift         | drift 2 m/s at 70 m, yaw ±8° @ 5 s       | fixed nadir (pitch -90)     | 40 ms |
+|                    | (peak yaw rate 10°/s), 60–80 objects     |                             |       |
+| dense              | drift 1.5 m/s at 150 m, yaw ±3° @ 8 s,   | fixed, 60° below horizon    | 40 ms |
+|                    | 90–120 objects, most under 20 px         |                             |       |
+| highway_fast       | along a highway at 40 m, 6 m/s; traffic  | fixed, 28° below horizon    | 50 ms |
+|                    | at 32 m/s mean (19–42), seen obliquely   |                             |       |
+| jerky              | drift 3 m/s at 45 m, yaw steps 15° every | fixed, 50° below horizon    | 60 ms |
+|                    | 1.2 s, roll/pitch pulses 6°, vibration   |                             |       |
+|                    | 0.5°, yaw ±6° @ 4 s (9.4°/s)             |                             |       |
 
-Seeds are not part of a preset; pass one to :func:`get_preset`.
+Every preset is 30 fps, 1280×720, 70° horizontal field of view and the "clean" detector
+(:class:`~companion.sim.config.DetectorNoise`) unless overridden: ``fps=10 | 15 | 30 | 60``,
+``width=``/``height=``, ``detector="visdrone"`` (:class:`~companion.sim.config.VisDroneDetector`:
+25–35 % misses, 5–8 false positives per frame, overlapping scores, jitter growing on small
+objects) are keyword overrides of :func:`get_preset` (CLI: ``--fps``, ``--detector``).
+Flight options usable with any preset through ``flight=``: yaw oscillation (``yaw_osc_deg``,
+``yaw_osc_period_s``), constant yaw rate (``yaw_rate_dps``), attitude steps (``yaw_steps_deg``,
+``roll_steps_deg``, ``yaw_step_every_s``), vibration (``vibration_deg``).
+
+Seeds are not part of a preset; pass one to :func:`get_preset`. Which seeds may be used for
+what is :mod:`dmtrack.splits` (train 0–999, tune 1000–1999, test 2000–2999).
 """
 from __future__ import annotations
 
@@ -83,6 +102,46 @@ PRESETS: dict[str, ScenarioConfig] = {
         ),
         gimbal=GimbalSpec(flags=32, pitch_deg=-60.0, yaw_mode="follow", residual_deg=0.2),
         targets=TargetSpec(n_car=16, n_van=3, n_truck=2, n_bus=1, n_pedestrian=12, spawn_per_s=0.8),
+        render=RenderSpec(motion_blur=True, sensor_noise=3.0),
+    ),
+    "city_drift": ScenarioConfig(
+        preset="city_drift",
+        mount_pitch_deg=-90.0,
+        capture_delay_s=0.040,
+        flight=FlightSpec(kind="drift", altitude_m=70.0, speed_mps=2.0, heading_deg=35.0, hover_drift_m=0.6,
+                          vibration_deg=0.08, yaw_osc_deg=8.0, yaw_osc_period_s=5.0),
+        targets=TargetSpec(n_car=52, n_van=8, n_truck=4, n_bus=2, n_pedestrian=34, spawn_per_s=2.0,
+                           static_fraction=0.3),
+    ),
+    "dense": ScenarioConfig(
+        preset="dense",
+        mount_pitch_deg=-60.0,
+        capture_delay_s=0.040,
+        flight=FlightSpec(kind="drift", altitude_m=150.0, speed_mps=1.5, heading_deg=-70.0, hover_drift_m=0.5,
+                          vibration_deg=0.06, yaw_osc_deg=3.0, yaw_osc_period_s=8.0),
+        targets=TargetSpec(n_car=62, n_van=10, n_truck=5, n_bus=3, n_pedestrian=45, spawn_per_s=3.0,
+                           static_fraction=0.3),
+    ),
+    "highway_fast": ScenarioConfig(
+        preset="highway_fast",
+        mount_pitch_deg=-28.0,
+        capture_delay_s=0.050,
+        flight=FlightSpec(kind="highway", altitude_m=40.0, speed_mps=6.0, heading_deg=110.0, vibration_deg=0.06),
+        targets=TargetSpec(
+            n_car=28, n_van=6, n_truck=6, n_bus=2, n_pedestrian=2, spawn_per_s=3.0, road_bias=0.95,
+            static_fraction=0.03, vehicle_speed_mps=32.0,
+        ),
+    ),
+    "jerky": ScenarioConfig(
+        preset="jerky",
+        mount_pitch_deg=-50.0,
+        capture_delay_s=0.060,
+        attitude_rate_hz=100.0,
+        flight=FlightSpec(
+            kind="drift", altitude_m=45.0, speed_mps=3.0, heading_deg=160.0, yaw_steps_deg=15.0,
+            yaw_step_every_s=1.2, roll_steps_deg=6.0, vibration_deg=0.5, yaw_osc_deg=6.0, yaw_osc_period_s=4.0,
+        ),
+        targets=TargetSpec(n_car=24, n_van=4, n_truck=2, n_bus=1, n_pedestrian=18, spawn_per_s=1.0),
         render=RenderSpec(motion_blur=True, sensor_noise=3.0),
     ),
 }

@@ -1,6 +1,8 @@
 """Plain-text outputs of a recording (formats: DESIGN.md §2 "Files").
 
 * ``frames.csv``      ``frame,unix_time`` (frames from 1, UNIX seconds, the frame *stamp*)
+* ``seqinfo.ini``     MOTChallenge ``[Sequence]`` name, frameRate, seqLength, imWidth, imHeight
+  (what ``dmtrack track`` and MOT tools read the frame rate from)
 * ``gt/gt.txt``       MOT17 ``frame,id,x,y,w,h,1,1,vis`` (every target class 1)
 * ``gt_visdrone.txt`` VisDrone-MOT ``frame,id,x,y,w,h,score,category,truncation,occlusion``;
   objects: score 1, truncation 0 (< 1 %) / 1 (partial), occlusion 0 (< 1 %) / 1 (≤ 50 %) / 2 (heavy);
@@ -17,7 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_frames_csv", "write_gt", "write_visdrone", "write_det", "write_gt_world", "write_boxes3d"]
+__all__ = ["write_seqinfo", "write_frames_csv", "write_gt", "write_visdrone", "write_det", "write_gt_world", "write_boxes3d"]
+
+
+def write_seqinfo(path: Path, name: str, fps: float, frames: int, width: int, height: int) -> None:
+    with open(path, "w") as f:
+        f.write(f"[Sequence]\nname={name}\nimDir=img1\nframeRate={fps:g}\nseqLength={frames}\n"
+                f"imWidth={width}\nimHeight={height}\nimExt=.jpg\n")
 
 
 def write_frames_csv(path: Path, stamps_unix: np.ndarray) -> None:
