@@ -24,7 +24,8 @@ import numpy as np
 
 #: name -> (package, what it is); the order is the order of the results table.
 TRACKERS: dict[str, str] = {
-    "dmtrack": "dmtrack.Tracker, default TrackerConfig (Kalman + uncertainty-aware matching)",
+    "dmtrack": "dmtrack.Tracker, default TrackerConfig (what `dmtrack track DETS --out RES` runs)",
+    "dmtrack-kf-iou": "dmtrack.Tracker, `--motion kalman --assoc iou`",
     "boxmot-bytetrack": "boxmot 25.0.0 ByteTrack()",
     "boxmot-ocsort": "boxmot 25.0.0 OcSort()",
     "boxmot-botsort": "boxmot 25.0.0 BotSort(use_embeddings=False, use_cmc=False, reid_weights=None)",
@@ -67,10 +68,17 @@ def _check_dets(dets: np.ndarray) -> np.ndarray:
 
 # --- dmtrack --------------------------------------------------------------------------------------
 
-def _make_dmtrack(frame_rate: float, image_size: tuple[int, int]) -> Adapter:
-    from dmtrack import Detections, Tracker, TrackerConfig
+#: dmtrack variants: name -> load_tracker_config overrides (as the `dmtrack track` flags give them)
+DMTRACK_VARIANTS: dict[str, dict[str, str]] = {
+    "dmtrack": {},
+    "dmtrack-kf-iou": {"motion": "kalman", "assoc": "iou"},
+}
 
-    tracker = Tracker(TrackerConfig(frame_rate=float(frame_rate)))
+
+def _make_dmtrack(name: str, frame_rate: float, image_size: tuple[int, int]) -> Adapter:
+    from dmtrack import Detections, Tracker, load_tracker_config
+
+    tracker = Tracker(load_tracker_config(None, frame_rate=float(frame_rate), **DMTRACK_VARIANTS[name]))
 
     def prepare(dets: np.ndarray) -> Any:
         return Detections.from_array(_check_dets(dets))
@@ -87,7 +95,7 @@ def _make_dmtrack(frame_rate: float, image_size: tuple[int, int]) -> Adapter:
             out[i, 4] = t.track_id
         return out
 
-    return Adapter("dmtrack", tracker, prepare, step, postprocess)
+    return Adapter(name, tracker, prepare, step, postprocess)
 
 
 # --- boxmot ---------------------------------------------------------------------------------------
@@ -170,8 +178,8 @@ def make_tracker(name: str, frame_rate: float, image_size: tuple[int, int] = (12
 
     image_size  (width, height) of the video, used only for the blank frame handed to boxmot.
     """
-    if name == "dmtrack":
-        return _make_dmtrack(frame_rate, image_size)
+    if name in DMTRACK_VARIANTS:
+        return _make_dmtrack(name, frame_rate, image_size)
     if name.startswith("boxmot-") and name in TRACKERS:
         return _make_boxmot(name, frame_rate, image_size)
     if name.startswith("rf-") and name in TRACKERS:

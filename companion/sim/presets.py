@@ -15,9 +15,9 @@
 |                    | 90–120 objects, most under 20 px         |                             |       |
 | highway_fast       | along a highway at 40 m, 6 m/s; traffic  | fixed, 28° below horizon    | 50 ms |
 |                    | at 32 m/s mean (19–42), seen obliquely   |                             |       |
-| jerky              | drift 3 m/s at 45 m, yaw steps 15° every | fixed, 50° below horizon    | 60 ms |
-|                    | 1.2 s, roll/pitch pulses 6°, vibration   |                             |       |
-|                    | 0.5°, yaw ±6° @ 4 s (9.4°/s)             |                             |       |
+| jerky              | drift 3 m/s at 45 m, yaw steps 10° every | fixed, 50° below horizon    | 60 ms |
+|                    | 2.5 s, roll/pitch pulses 5°, vibration   |                             |       |
+|                    | 0.3°, yaw ±6° @ 4 s (9.4°/s)             |                             |       |
 
 Every preset is 30 fps, 1280×720, 70° horizontal field of view and the "clean" detector
 (:class:`~companion.sim.config.DetectorNoise`) unless overridden: ``fps=10 | 15 | 30 | 60``,
@@ -138,8 +138,8 @@ PRESETS: dict[str, ScenarioConfig] = {
         capture_delay_s=0.060,
         attitude_rate_hz=100.0,
         flight=FlightSpec(
-            kind="drift", altitude_m=45.0, speed_mps=3.0, heading_deg=160.0, yaw_steps_deg=15.0,
-            yaw_step_every_s=1.2, roll_steps_deg=6.0, vibration_deg=0.5, yaw_osc_deg=6.0, yaw_osc_period_s=4.0,
+            kind="drift", altitude_m=45.0, speed_mps=3.0, heading_deg=160.0, yaw_steps_deg=10.0,
+            yaw_step_every_s=2.5, roll_steps_deg=5.0, vibration_deg=0.3, yaw_osc_deg=6.0, yaw_osc_period_s=4.0,
         ),
         targets=TargetSpec(n_car=24, n_van=4, n_truck=2, n_bus=1, n_pedestrian=18, spawn_per_s=1.0),
         render=RenderSpec(motion_blur=True, sensor_noise=3.0),
