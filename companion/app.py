@@ -132,6 +132,10 @@ class AppConfig:
         return self.mav is not None and str(self.mav).lower().endswith(".tlog")
 
 
+class StartupError(RuntimeError):
+    """The detector or the tracker could not be made (bad model file, bad tracker config)."""
+
+
 @dataclass
 class RunStats:
     """What the run summary reports (summary.json)."""
@@ -154,7 +158,13 @@ class RunStats:
 class Companion:
     """Owns one run: sources, detector, tracker, MAVLink, outputs (see the module docstring)."""
 
-    def __init__(self, config: AppConfig, camera: CameraModel, source, detector, link=None) -> None:
+    def __init__(self, config: AppConfig, camera: CameraModel, source, detector, link=None, *,
+                 load_in_background: bool = False) -> None:
+        """``detector``: the detector, or with ``load_in_background`` a zero-argument callable
+        making it. In that mode the heavy start-up work (the detector's model, the tracker's
+        motion models) runs in a thread at the start of :meth:`run` while the MAVLink side already
+        serves (heartbeats, CAMERA_INFORMATION, ACKs: a ground station discovers the camera at
+        once), and a file played live starts only when the pipeline is ready."""
         from mav.camera_protocol import CameraIdentity, CameraReporter, MessageSchedule, ReportRates
         from mav.commands import CommandConfig, CommandHandler
         from mav.follow import FollowConfig, FollowEncoder, SafetyConfig, SafetyGate
@@ -169,8 +179,11 @@ class Companion:
         # so telemetry can neither compensate camera motion nor geolocate, and following is off.
         self.geometry = config.camera is not None
         self.latency, auto_latency = self._latency()
-        tracker_cfg = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
-        self.tracker = Tracker(tracker_cfg)
+        self._tracker_config = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
+        self._detector_factory = detector if load_in_background else None
+        self.tracker = None if load_in_background else Tracker(self._tracker_config)
+        if load_in_background:
+            detector = self.detector = None
         tel = config.telemetry or TelemetryConfig()
         if not config.replay:
             # frames are stamped on this computer's clock: an autopilot UNIX clock that disagrees
@@ -210,7 +223,7 @@ class Companion:
                           require_signed=config.require_signing),
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
         )
-        self.target = Target(config.target_config())
+        self.target = Target(config.target_config(), fps=_fps(source) or 30.0)
         self.follow_encoder = FollowEncoder(FollowConfig(autopilot_sysid=config.autopilot[0],
                                                          autopilot_compid=config.autopilot[1],
                                                          beacon_sysid=config.beacon_sysid))
@@ -227,6 +240,7 @@ class Companion:
         self._last_timesync = -math.inf
         self._tlog = None
         self._tracks_out = None
+        self._target_out = None
         self._video_out = None
         self._out = Path(config.out) if config.out else None
         if not self.geometry and config.follow != "off":
@@ -303,6 +317,7 @@ class Companion:
     def _open_outputs(self) -> None:
         from dmtrack.formats.mot import MotResultWriter
 
+        from companion.outputs.target_log import TargetLog
         from companion.outputs.tlog import TlogWriter
 
         if self._out is None:
@@ -310,12 +325,38 @@ class Companion:
         self._out.mkdir(parents=True, exist_ok=True)
         self._tlog = TlogWriter(self._out / "companion.tlog")
         self._tracks_out = MotResultWriter(self._out / "tracks.txt")
+        self._target_out = TargetLog(self._out / "target.csv")
         if self.config.annotate:
             from companion.outputs.annotate import AnnotatedVideoWriter
 
             self._video_out = AnnotatedVideoWriter(self._out / "annotated.mp4", fps=_fps(self.source) or 30.0)
 
     # -- the loop ---------------------------------------------------------------------------------
+    def _load(self) -> None:
+        """The heavy start-up work in a thread, MAVLink served meanwhile (see __init__)."""
+        import threading
+
+        failure: list[BaseException] = []
+
+        def load():
+            try:
+                self.detector = self.pipeline.detector = self._detector_factory()
+                self.tracker = self.pipeline.tracker = Tracker(self._tracker_config)
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+                failure.append(exc)
+
+        worker = threading.Thread(target=load, name="companion-startup", daemon=True)
+        t0 = time.monotonic()
+        worker.start()
+        while worker.is_alive():
+            now = time.time()
+            self._pump(now)
+            self._send_due(now)
+            worker.join(0.05)
+        if failure:
+            raise StartupError(str(failure[0])) from failure[0]
+        log.info("start-up: detector and tracker ready in %.1f s", time.monotonic() - t0)
+
     def run(self) -> dict:
         """Process the whole source (or max_frames); returns the run summary."""
         self._open_outputs()
@@ -323,6 +364,10 @@ class Companion:
         wall0 = time.monotonic()
         first_frame_time = None
         try:
+            if self.tracker is None:
+                self._load()
+            if getattr(self.source, "started", True) is False:
+                self.source.start()
             while self.config.max_frames is None or self.stats.frames < self.config.max_frames:
                 frame = self._next_frame()
                 if frame is None:
@@ -549,6 +594,13 @@ class Companion:
         r = self._result
         if self._tracks_out is not None:
             self._tracks_out.write_frame(frame.index, [r.displayed(t) for t in r.tracks])
+        if self._target_out is not None:
+            t = status.track
+            box = None if t is None else self._result.display.get(t.track_id)
+            if t is not None and box is None:
+                box = self.pipeline.display_box(t.xyxy)
+            self._target_out.write(frame.index, frame.time, status.state.value,
+                                   None if t is None else t.track_id, box, status.reacquired)
         if self._video_out is not None and (frame.width, frame.height) == self._image_size:
             text = f"frame {frame.index}  tracks {len(r.tracks)}  target: {status.state.value}"
             if status.track is not None:
@@ -573,8 +625,8 @@ class Companion:
             "latency_ms": {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
                            "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
             "detections": s.detections,
-            "tracks_created": self.tracker.tracks_created,
-            "dropped_detections": self.tracker.dropped_detections,
+            "tracks_created": self.tracker.tracks_created if self.tracker else 0,
+            "dropped_detections": self.tracker.dropped_detections if self.tracker else 0,
             "capture_latency_s": self.latency,
             "latency_estimate": None if self.latency_estimator is None else self.latency_estimator.summary(),
             "cmc_sources": dict(s.cmc_sources),
@@ -591,7 +643,7 @@ class Companion:
         }
 
     def _close_outputs(self, summary: dict) -> None:
-        for out in (self._tracks_out, self._video_out, self._tlog):
+        for out in (self._tracks_out, self._target_out, self._video_out, self._tlog):
             if out is not None:
                 try:
                     out.close()

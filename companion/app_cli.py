@@ -1,6 +1,7 @@
 """`dmtrack-companion` — the companion app's command line.
 
-    dmtrack-companion --mav udp:14550 --video cam.mp4 --camera camera.yaml        (live)
+    dmtrack-companion --mav udp:14550 --video cam.mp4                              (live, any video)
+    dmtrack-companion --mav udp:14550 --video cam.mp4 --camera camera.yaml        (live, known camera)
     dmtrack-companion --mav flight.tlog --video video.mp4 --camera camera.yaml    (replay)
     dmtrack-companion --demo                                                       (bundled recording)
 
@@ -47,8 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="YAML with any of these options (flags override it)")
     p.add_argument("--mav", help="MAVLink: udp:14550, udpout:host:port, tcp:host:port, /dev/ttyACM0,57600, or a .tlog to replay")
     p.add_argument("--video", help="video file, camera device (0, /dev/video0) or stream URL (rtsp://...)")
-    p.add_argument("--frame-times", help="frames.csv (frame,unix_time) giving each frame's stamp")
-    p.add_argument("--camera", help="camera.yaml: intrinsics, mount {roll, pitch, yaw} deg, optional latency_s, dist")
+    p.add_argument("--frame-times", help="frames.csv (frame,unix_time) giving each frame's stamp (replays; on a "
+                                         "live link a file is stamped with the wall clock as it is read)")
+    p.add_argument("--loop", action="store_true", default=None, help="live: play the video file again at its end")
+    p.add_argument("--camera", help="camera.yaml: intrinsics, mount {roll, pitch, yaw} deg, optional latency_s, dist "
+                                    "(without it: a camera assumed from the frame size and --hfov, no mount: "
+                                    "image camera-motion compensation, no geolocation, no following)")
+    p.add_argument("--hfov", dest="hfov_deg", type=float, help="without --camera: the assumed horizontal field of "
+                                                                "view in degrees (default 60)")
     p.add_argument("--detector", help="motion (default) | onnx:model.onnx | dets:det.txt")
     p.add_argument("--tracker-config", help="tracker YAML (default configs/tracker.yaml values)")
     p.add_argument("--out", help="output folder: tracks.txt, annotated.mp4, companion.tlog, summary.json (default out)")
@@ -68,6 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes or 64 hex chars)")
     p.add_argument("--require-signing", action="store_true", default=None, help="drop unsigned commands")
     p.add_argument("--status-hz", type=float, help="CAMERA_TRACKING_IMAGE_STATUS rate (default 10)")
+    p.add_argument("--max-target-speed", dest="max_target_speed_m_s", type=float,
+                   help="bound of the target velocity reported and followed, m/s (default 50)")
+    p.add_argument("--lost-timeout", dest="lost_timeout_s", type=float,
+                   help="release the selection after its target has been lost this long, s (default 10)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 
@@ -121,42 +132,98 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         raise CliError(str(exc)) from None
 
 
-def open_pipeline(cfg: AppConfig):
-    """Camera, video source, detector and link for a configuration (clear errors for each)."""
+def open_pipeline(cfg: AppConfig, defer_detector: bool = False):
+    """Camera, video source, detector and link for a configuration (clear errors for each).
+
+    ``defer_detector``: return a zero-argument callable that makes the detector instead (for
+    ``Companion(load_in_background=True)``: models load while MAVLink is served)."""
     from dmtrack.geometry.camera import CameraConfigError, load_camera_yaml
 
     from companion.detectors.base import make_detector
-    from companion.sources import LiveReader, SourceError, make_source
+    from companion.sources import SourceError
 
     if not cfg.video:
         raise CliError("no video: give --video (or --recording/--demo)")
-    if not cfg.camera:
-        raise CliError("no camera model: give --camera camera.yaml (intrinsics and mount)")
+    camera = None
+    if cfg.camera:
+        try:
+            camera = load_camera_yaml(cfg.camera)
+        except CameraConfigError as exc:
+            raise CliError(str(exc)) from None
+    elif cfg.cmc == "telemetry":
+        raise CliError("--cmc telemetry needs --camera camera.yaml (the camera's mount on the vehicle)")
     try:
-        camera = load_camera_yaml(cfg.camera)
-    except CameraConfigError as exc:
-        raise CliError(str(exc)) from None
-    try:
-        source = make_source(cfg.video, **({"frame_times": cfg.frame_times} if cfg.frame_times else {}))
+        source = open_video(cfg)
     except (SourceError, ValueError, TypeError) as exc:
         raise CliError(str(exc)) from None
-    if not cfg.replay and getattr(source, "live", False) is False:
-        source = LiveReader(source, paced=True, speed=cfg.speed or 1.0)  # a file played like a camera
-    elif not cfg.replay:
-        source = LiveReader(source)
-    try:
-        detector = make_detector(cfg.detector, camera=camera, safe=True)
-    except (ValueError, OSError) as exc:
-        raise CliError(f"detector {cfg.detector!r}: {exc}") from None
+    if camera is None:
+        camera = assumed_camera(source, cfg.hfov_deg)
     link = None
-    if cfg.mav:
-        from mav.connection import LinkURLError, MavLink
+    try:
+        if cfg.mav:
+            from mav.connection import LinkURLError, MavLink
 
-        try:
-            link = MavLink(cfg.mav, cfg.sysid, cfg.compid)
-        except (LinkURLError, FileNotFoundError, ValueError, RuntimeError) as exc:
-            raise CliError(f"--mav {cfg.mav}: {exc}") from None
+            try:
+                link = MavLink(cfg.mav, cfg.sysid, cfg.compid)
+            except (LinkURLError, FileNotFoundError, ValueError, RuntimeError) as exc:
+                raise CliError(f"--mav {cfg.mav}: {exc}") from None
+
+        def detector_factory():
+            try:
+                return make_detector(cfg.detector, camera=camera, safe=True)
+            except (ValueError, OSError) as exc:
+                raise CliError(f"detector {cfg.detector!r}: {exc}") from None
+
+        detector = detector_factory if defer_detector else detector_factory()
+    except BaseException:
+        if link is not None:
+            link.close()
+        source.close()
+        raise
     return camera, source, detector, link
+
+
+def open_video(cfg: AppConfig):
+    """The video source: every frame on the recording's stamps (replay), or paced like a camera
+    and stamped with the wall clock as each frame is read (live on a file), or a camera/stream."""
+    import time as _time
+
+    from companion.sources import FileSource, LiveReader, make_source
+
+    if cfg.replay:
+        return make_source(cfg.video, **({"frame_times": cfg.frame_times} if cfg.frame_times else {}))
+    source = make_source(cfg.video, video_start=0.0) if _is_file(cfg.video) else make_source(cfg.video)
+    if not isinstance(source, FileSource):
+        if cfg.loop:
+            log.warning("--loop: %s is not a file; ignored", cfg.video)
+        return LiveReader(source)
+    if cfg.frame_times:
+        log.warning("--frame-times %s ignored: on a live link the video file is played like a camera, each "
+                    "frame stamped with this computer's clock as it is read", cfg.frame_times)
+    reopen = (lambda: make_source(cfg.video, video_start=0.0)) if cfg.loop else None
+    # started by Companion.run once the pipeline is ready: a file played live is not consumed while models load
+    return LiveReader(source, paced=True, speed=cfg.speed or 1.0, stamp=_time.time, reopen=reopen, start=False)
+
+
+def _is_file(spec) -> bool:
+    text = str(spec)
+    return Path(text).is_file() or text.startswith("file:")
+
+
+def assumed_camera(source, hfov_deg: float):
+    """A pinhole camera from the video's frame size and a horizontal field of view, no mount,
+    no distortion; said once, with what it costs."""
+    from dmtrack.geometry.camera import CameraModel
+
+    inner = getattr(source, "source", source)
+    w, h = int(inner.width), int(inner.height)
+    if w <= 0 or h <= 0:
+        raise CliError(f"{getattr(inner, 'path', 'the video')}: no frame size known; give --camera camera.yaml")
+    camera = CameraModel.from_fov(w, h, hfov_deg)
+    log.warning("no --camera: assuming a %dx%d pinhole camera with a %.0f deg horizontal field of view (fx = fy = "
+                "%.1f px, centred, no lens distortion, mount unknown): camera motion from the images, no "
+                "geolocation and no following until a camera.yaml gives the mount", w, h, hfov_deg, camera.fx)
+    return camera
 
 
 def _terminate(signum, frame):
@@ -167,23 +234,32 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
-    try:
-        cfg = config_from_args(args)
-        camera, source, detector, link = open_pipeline(cfg)
-    except CliError as exc:
-        print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
-        return 2
-    from companion.app import Companion
-
-    try:
-        app = Companion(cfg, camera, source, detector, link)
-    except (ValueError, OSError) as exc:  # bad ids, unreadable key file, bad tracker config...
-        print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
-        return 2
     # SIGTERM (systemd stop, kill) ends the run like Ctrl-C: outputs closed, summary written
     signal.signal(signal.SIGTERM, _terminate)
     try:
+        cfg = config_from_args(args)
+    except CliError as exc:
+        print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
+        return 2
+    from companion.app import Companion, StartupError
+
+    try:
+        camera, source, detector, link = open_pipeline(cfg, defer_detector=True)
+        try:
+            app = Companion(cfg, camera, source, detector, link, load_in_background=True)
+        except (ValueError, OSError) as exc:  # bad ids, unreadable key file, bad tracker config...
+            if link is not None:
+                link.close()
+            source.close()
+            raise CliError(str(exc)) from None
+    except CliError as exc:
+        print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
+        return 2
+    try:
         summary = app.run()
+    except StartupError as exc:
+        print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         summary = app.summary()
         print("dmtrack-companion: interrupted", file=sys.stderr)

@@ -26,10 +26,14 @@ dropped the id, a confirmed track matched in this frame takes over when it
   * was born after the target was last matched (``age ≤ frames unmatched + age_margin``; a
     neighbour that was always there is not the target), and
   * lies where the target is predicted: on the ground when telemetry gives the geometry,
-    ``|p_c − (p_last + v·Δt)| ≤ ground_gate_m + ground_gate_growth_m_s·Δt``; in the image otherwise,
-    ``|c_c − c_pred| ≤ image_gate·diag_pred·(1 + Δt)``, where the image prediction is the last
-    box moved by its last velocity (px/frame) and warped by each frame's camera motion H, and
-  * has a compatible size (width and height within a factor ``size_ratio``) and, once it is
+    ``|p_c − (p_last + v·τ_s(1 − e^{−Δt/τ_s}))| ≤ ground_gate_m + ground_gate_growth_m_s·Δt``; in the
+    image otherwise, ``|c_c − c_pred| ≤ image_gate·diag_pred·(1 + Δt)``, where the image
+    prediction is the last box warped by each frame's camera motion H and moved by its last
+    velocity decaying with ``prediction_tau_s`` (the velocity at the moment of loss is the least
+    reliable: an object being occluded shrinks from one side, and it may stop behind the occluder;
+    the growing gate covers the rest), and
+  * has a compatible size (√area within a factor ``size_ratio`` of the target's last matched box:
+    the area survives a turn of the object that swaps its box's width and height) and, once it is
     ``min_motion_age`` frames old, motion: ``|v_c − v_last| ≤ motion_tol_px + 0.5·|v_last|``.
 
 The nearest such candidate (distance / gate) is taken; ``reacquisitions`` counts them. An id
@@ -83,10 +87,11 @@ class TargetConfig:
     image_gate              boxes image re-acquisition radius, in predicted box diagonals (× (1 + Δt))
     ground_gate_m           m     ground re-acquisition radius at Δt = 0
     ground_gate_growth_m_s  m/s   ... growing with the time since the last match
-    size_ratio              -     a candidate's width and height within this factor of the target's
+    size_ratio              -     a candidate's √area within this factor of the target's
     motion_tol_px           px/frame  motion compatibility tolerance (plus half the target's speed)
     min_motion_age          frames    candidates younger than this skip the motion test (velocity unknown)
     age_margin              frames    a candidate may be born this many frames before the last match
+    prediction_tau_s        s     decay time of the velocity used to predict the lost target
     max_target_speed_m_s    m/s   bound of the reported velocity and of a plausible jump between fixes
     velocity_window_s       s     fixes in the velocity fit
     velocity_min_span_s     s     the fit is reported once its fixes span this long
@@ -97,16 +102,17 @@ class TargetConfig:
     image_gate: float = 1.0
     ground_gate_m: float = 4.0
     ground_gate_growth_m_s: float = 4.0
-    size_ratio: float = 2.0
+    size_ratio: float = 1.4
     motion_tol_px: float = 4.0
     min_motion_age: int = 5
     age_margin: int = 2
+    prediction_tau_s: float = 0.3
     max_target_speed_m_s: float = 50.0
     velocity_window_s: float = 1.0
     velocity_min_span_s: float = 0.3
 
     def __post_init__(self) -> None:
-        for name in ("coast_timeout_s", "lost_timeout_s", "image_gate", "ground_gate_m", "size_ratio",
+        for name in ("coast_timeout_s", "lost_timeout_s", "image_gate", "ground_gate_m", "size_ratio", "prediction_tau_s",
                      "max_target_speed_m_s", "velocity_window_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -147,10 +153,11 @@ class TargetStatus:
 class Target:
     """The selected target (module docstring)."""
 
-    def __init__(self, config: TargetConfig = TargetConfig()) -> None:
+    def __init__(self, config: TargetConfig = TargetConfig(), fps: float = 30.0) -> None:
         if config.lost_timeout_s < config.coast_timeout_s:
             config = replace(config, coast_timeout_s=config.lost_timeout_s)
         self.config = config
+        self._fps = float(fps) if fps and fps > 0 else 30.0   # frames per second of the tracks' velocities
         self.selected_id: int | None = None
         self.released_reason: str | None = None
         self.reacquisitions = 0
@@ -217,7 +224,7 @@ class Target:
         this frame's pose (None without geometry)."""
         if self.selected_id is None:
             return TargetStatus(TargetState.IDLE)
-        self._predict(camera_motion)
+        self._predict(camera_motion, self._frames_unmatched)
         track = next((t for t in tracked if t.track_id == self.selected_id), None)
         reacquired = False
         if track is None and not any(t.track_id == self.selected_id for t in lost):
@@ -252,16 +259,18 @@ class Target:
             self._add_fix(now, np.asarray(fix.position_ned, float))
         return TargetStatus(TargetState.TRACKING, track, fix, self._velocity.copy(), reacquired)
 
-    def _predict(self, H: np.ndarray | None) -> None:
-        """Move the predicted box by the camera motion, then by the target's own image velocity."""
+    def _predict(self, H: np.ndarray | None, frames_unmatched: int) -> None:
+        """Move the predicted box by the camera motion, then by the target's own image velocity
+        decaying as e^{−n/τ} over the n frames since the last match (τ in frames: the track's rate)."""
         if self._box is None:
             return
+        tau = self.config.prediction_tau_s * self._fps
         b = self._box
         if H is not None:
             pts = np.array([[b[0], b[1], 1.0], [b[2], b[3], 1.0]]) @ np.asarray(H, float).T
             pts = pts[:, :2] / pts[:, 2:3]
             b = np.array([*np.minimum(pts[0], pts[1]), *np.maximum(pts[0], pts[1])])
-        self._box = b + np.tile(self._vel_px, 2)
+        self._box = b + np.tile(self._vel_px, 2) * math.exp(-frames_unmatched / max(tau, 1e-6))
 
     # -- re-acquisition -------------------------------------------------------------------------
     def _reacquire(self, tracked: Sequence[Track], now: float, locate: Locate | None) -> Track | None:
@@ -278,8 +287,8 @@ class Target:
             if t.age > frames + c.age_margin:
                 continue   # existed while the target was still matched: a neighbour
             b = np.asarray(t.xyxy, float)
-            w, h = b[2] - b[0], b[3] - b[1]
-            if not (_within(w, self._size[0], c.size_ratio) and _within(h, self._size[1], c.size_ratio)):
+            if not _within(math.sqrt(max(b[2] - b[0], 0) * max(b[3] - b[1], 0)),
+                           math.sqrt(self._size[0] * self._size[1]), c.size_ratio):
                 continue
             if t.age >= c.min_motion_age and t.velocity is not None:
                 dv = float(np.hypot(*(np.asarray(t.velocity, float) - self._vel_px)))
@@ -300,7 +309,8 @@ class Target:
         if not self._fixes:
             return None
         p = self._fixes[-1][1]
-        return p + self._velocity * dt if np.all(np.isfinite(self._velocity)) else p
+        tau = self.config.prediction_tau_s
+        return p + self._velocity * tau * (1 - math.exp(-dt / tau)) if np.all(np.isfinite(self._velocity)) else p
 
     # -- velocity -------------------------------------------------------------------------------
     def _add_fix(self, t: float, p: np.ndarray) -> None:

@@ -8,6 +8,12 @@ in ``stats.dropped`` (and ``source.stats.dropped``). The consumer takes the newe
 ``paced=True`` is for files in live mode: the thread releases frame k at
 ``t0 + (time_k - time_1)`` on the monotonic clock, i.e. at the rate the file's stamps say, as a
 camera would. Cameras pace themselves (paced=False).
+
+``stamp`` (e.g. ``time.time``) re-stamps every frame when it is released: a file played like a
+camera gets the wall-clock time at which it was "captured", like a camera frame read on arrival
+(the file's own times then only pace it). ``reopen`` (a callable returning a fresh source) plays
+the file again at its end (``--loop``): frame numbers go on counting and pacing continues one
+frame interval after the last frame.
 """
 from __future__ import annotations
 
@@ -31,6 +37,9 @@ class LiveReader:
     speed      pacing speed factor (2.0 = twice real time); only with paced
     monotonic, sleep   injectable clocks for tests
 
+    stamp      re-stamp frames on release with this clock (files played live), or None
+    reopen     a fresh source at the end of the current one (loop), or None
+
     stats      SourceStats of the reader: frames (taken by get), dropped (overwritten)
     ended      True once the source has ended and the last frame was taken
     error      the exception that stopped the capture thread, if any (re-raised by get())
@@ -38,7 +47,9 @@ class LiveReader:
 
     def __init__(self, source: VideoSource, paced: bool = False, speed: float = 1.0,
                  monotonic: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep, start: bool = True) -> None:
+                 sleep: Callable[[float], None] = time.sleep, start: bool = True,
+                 stamp: Callable[[], float] | None = None,
+                 reopen: Callable[[], VideoSource] | None = None) -> None:
         if speed <= 0:
             raise ValueError(f"LiveReader: speed must be > 0, got {speed}")
         self.source = source
@@ -46,6 +57,8 @@ class LiveReader:
         self.speed = float(speed)
         self._monotonic = monotonic
         self._sleep = sleep
+        self._stamp = stamp
+        self._reopen = reopen
         self.stats = SourceStats()
         self.error: BaseException | None = None
         self._slot: Frame | None = None
@@ -59,23 +72,43 @@ class LiveReader:
     def start(self) -> None:
         self._thread.start()
 
+    @property
+    def started(self) -> bool:
+        return self._thread.is_alive() or self._source_done
+
     # -- capture thread ---------------------------------------------------------------------------
     def _run(self) -> None:
         t0_wall = t0_frame = None
+        index_offset, last_index, last_due, interval = 0, 0, None, 0.0
         try:
             while not self._stop.is_set():
                 frame = self.source.read()
+                if frame is None and self._reopen is not None and last_index > 0:
+                    self.source.close()
+                    self.source = self._reopen()
+                    index_offset = last_index
+                    frame = self.source.read()
+                    if frame is not None and last_due is not None:   # one frame interval after the last
+                        t0_wall, t0_frame = last_due + interval / self.speed, frame.time
                 if frame is None:
                     break
+                if index_offset:
+                    frame = Frame(frame.index + index_offset, frame.time, frame.image)
+                last_index = frame.index
                 if self.paced:
                     if t0_wall is None:
                         t0_wall, t0_frame = self._monotonic(), frame.time
                     due = t0_wall + (frame.time - t0_frame) / self.speed
+                    if last_due is not None and due > last_due:
+                        interval = (due - last_due) * self.speed
+                    last_due = due
                     while not self._stop.is_set():
                         wait = due - self._monotonic()
                         if wait <= 0:
                             break
                         self._sleep(min(wait, 0.05))
+                if self._stamp is not None:
+                    frame = Frame(frame.index, float(self._stamp()), frame.image)
                 with self._cond:
                     if self._slot is not None:
                         self.stats.dropped += 1
