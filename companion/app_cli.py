@@ -7,14 +7,18 @@
 
 Every flag can also come from a YAML file (`--config companion.yaml`, keys = flag names with
 underscores, e.g. `status_hz: 10`); flags given on the command line win. Nested settings are
-sections of that file (``CONFIG_SECTIONS``): ``telemetry:`` (mav.telemetry.TelemetryConfig) and
-``detector:`` (the sections of configs/detector.yaml: ``motion:``, ``onnx:``, ``dets:``), e.g.
+sections of that file, one scheme for all (``CONFIG_SECTIONS``, dmtrack.config.section_from_dict):
+``telemetry:`` (mav.telemetry.TelemetryConfig), ``detector:`` (the sections of
+configs/detector.yaml: ``motion:``, ``onnx:``, ``dets:``), ``follow:`` (companion.follow.FollowSettings,
+with ``mode``) and ``safety:`` (mav.follow.SafetyConfig), e.g.
 
     detector: onnx:yolo11n.onnx        # a string: the detector spec, as --detector
     detector_config: my_detector.yaml  # a file, as --detector-config
     telemetry: {smoothing: {...}}
     # or, instead of detector_config, the detector's settings inline (a mapping):
     # detector: {onnx: {layout: yolov8, score_thresh: 0.4}}
+    follow: {mode: gimbal, stream_hz: 10, gimbal: {max_rate_deg_s: 30}}   # or just: follow: gimbal
+    safety: {allowed_modes: [GUIDED], autopilot: auto}
 """
 from __future__ import annotations
 
@@ -143,12 +147,31 @@ def _detector_section(data, file: str, prefix: str):
     return detector_config_from_dict(data, source=file, prefix=prefix)
 
 
+def _follow_section(data, file: str, prefix: str):
+    from dmtrack.config import section_from_dict
+
+    from companion.follow import FollowSettings
+
+    data = {k: v for k, v in data.items() if k != "mode"}  # the mode is the --follow option
+    return section_from_dict(FollowSettings, data, "follow", file)
+
+
+def _safety_section(data, file: str, prefix: str):
+    from dmtrack.config import section_from_dict
+
+    from mav.follow import SafetyConfig
+
+    return section_from_dict(SafetyConfig, data, "safety", file)
+
+
 #: --config sections holding nested settings: key -> (AppConfig field it fills, parser(data, file,
 #: prefix) -> frozen config raising ConfigError naming file and field). A section whose key is also a
 #: flag (``detector``) is a section when its value is a mapping, the flag's value otherwise.
 CONFIG_SECTIONS = {
     "telemetry": ("telemetry", _telemetry_section),
     "detector": ("detector_config", _detector_section),
+    "follow": ("follow_settings", _follow_section),
+    "safety": ("safety", _safety_section),
 }
 
 
@@ -167,8 +190,10 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         if unknown:
             raise CliError(f"{args.config}: unknown option(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}")
         for key in CONFIG_SECTIONS:
-            if isinstance(data.get(key), dict) or (key == "telemetry" and data.get(key) is not None):
+            if isinstance(data.get(key), dict) or (key in ("telemetry", "safety") and data.get(key) is not None):
                 sections[key] = data.pop(key)
+        if "mode" in sections.get("follow", {}):
+            data["follow"] = sections["follow"]["mode"]     # follow: {mode: gimbal, ...}; --follow wins
         values.update(_checked_options(data, args.config))
     for f in dataclasses.fields(AppConfig):
         v = getattr(args, f.name, None)
