@@ -67,8 +67,9 @@ WRONG_MODE         the mode (decoded by the autopilot's profile) is not allowed:
                    Rover GUIDED / FOLLOW, PX4 OFFBOARD / AUTO_FOLLOW_TARGET, none on ArduPlane),
                    None = any mode (gimbal following), or a tuple of mode names / custom_mode numbers
 TELEMETRY_STALE    no vehicle pose yet, or the last one older than ``telemetry_timeout_s``
-NO_TARGET          nothing selected / the target was never matched
-TARGET_LOST        the target last matched more than ``target_lost_timeout_s`` ago
+NO_TARGET          nothing selected (target state None or 'idle')
+TARGET_LOST        the target is lost while still selected (state 'error': past its coast timeout,
+                   companion/target.py owns the timers; 'tracking' and 'coasting' pass)
 =================  ==============================================================================
 
 Ages are measured on the run's clock (``now``); a time in the future (clock reset) counts as age 0.
@@ -378,14 +379,15 @@ class GateInputs:
     link_ok            the link has traffic (``MavLink.link_ok``)
     heartbeat          the autopilot's last HEARTBEAT (filter by its sysid/compid before)
     telemetry_time     time of the last vehicle pose used for control
-    target_seen_time   last time the selected target was matched (None = nothing selected)
+    target_state       the selected target's state: 'tracking' | 'coasting' | 'error' | 'idle'
+                       (None = nothing selected), from companion.target.Target
     """
 
     follow_enabled: bool
     link_ok: bool
     heartbeat: VehicleHeartbeat | None
     telemetry_time: float | None
-    target_seen_time: float | None
+    target_state: str | None
 
 
 @dataclass(frozen=True)
@@ -399,7 +401,6 @@ class SafetyConfig:
     require_armed          bool             need MAV_MODE_FLAG_SAFETY_ARMED
     heartbeat_timeout_s    float            autopilot heartbeat older than this = no heartbeat (1 Hz nominal)
     telemetry_timeout_s    float            vehicle pose older than this = stale
-    target_lost_timeout_s  float            target unmatched longer than this = lost (coasting shorter is fine)
     """
 
     allowed_modes: tuple[int | str, ...] | str | None = "profile"
@@ -407,7 +408,6 @@ class SafetyConfig:
     require_armed: bool = True
     heartbeat_timeout_s: float = 3.0
     telemetry_timeout_s: float = 0.5
-    target_lost_timeout_s: float = 1.0
 
     def __post_init__(self) -> None:
         ok = self.allowed_modes is None or self.allowed_modes == "profile" or (
@@ -417,7 +417,7 @@ class SafetyConfig:
             raise ValueError(f"SafetyConfig.allowed_modes must be 'profile', None or mode names / numbers, got {self.allowed_modes!r}")
         if self.autopilot not in PROFILE_NAMES:
             raise ValueError(f"SafetyConfig.autopilot must be one of {', '.join(PROFILE_NAMES)}, got {self.autopilot!r}")
-        for name in ("heartbeat_timeout_s", "telemetry_timeout_s", "target_lost_timeout_s"):
+        for name in ("heartbeat_timeout_s", "telemetry_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SafetyConfig.{name} must be a finite number > 0, got {v!r}")
@@ -491,10 +491,10 @@ class SafetyGate:
         if i.telemetry_time is None or not math.isfinite(i.telemetry_time) or age(i.telemetry_time) > c.telemetry_timeout_s:
             return GateDecision(False, GateReason.TELEMETRY_STALE,
                                 "none" if i.telemetry_time is None else f"{age(i.telemetry_time):.2f} s old", profile)
-        if i.target_seen_time is None or not math.isfinite(i.target_seen_time):
+        if i.target_state in (None, "idle"):
             return GateDecision(False, GateReason.NO_TARGET, profile=profile)
-        if age(i.target_seen_time) > c.target_lost_timeout_s:
-            return GateDecision(False, GateReason.TARGET_LOST, f"unmatched for {age(i.target_seen_time):.2f} s", profile)
+        if i.target_state not in ("tracking", "coasting"):
+            return GateDecision(False, GateReason.TARGET_LOST, f"target state {i.target_state}", profile)
         return GateDecision(True, GateReason.OK, profile=profile, output=output)
 
 

@@ -191,8 +191,8 @@ def test_every_way_following_ends_sends_its_stop(tmp_path, case):
     elif case == "target lost":
         _drop_detections_after(REC / "det.txt", tmp_path / "det.txt", EVENT_FRAME)
         kw["detector"] = f"dets:{tmp_path / 'det.txt'}"
-        within = 1.0 + 1.0                    # SafetyConfig.target_lost_timeout_s, then the next step
-        tlog, kw["max_frames"] = REC / "flight.tlog", EVENT_FRAME + 45
+        within = 2.0 + 1.0                    # TargetConfig.coast_timeout_s (then ERROR), then the next step
+        tlog, kw["max_frames"] = REC / "flight.tlog", EVENT_FRAME + 100
     elif case == "shutdown":
         follow, tlog, kw["max_frames"] = "gimbal", REC / "flight.tlog", EVENT_FRAME
         t_event = float(TIMES[EVENT_FRAME - 1])

@@ -22,13 +22,13 @@ def test_flat_follow_mode_still_works(tmp_path):
 
 def test_nested_follow_and_safety_sections(tmp_path):
     c = cfg(tmp_path, "follow:\n  mode: vehicle\n  stream_hz: 5\n  gimbal: {max_rate_deg_s: 20, kp: 2}\n"
-                      "  vehicle: {standoff: 15}\nsafety:\n  allowed_modes: [GUIDED]\n  target_lost_timeout_s: 0.8\n"
+                      "  vehicle: {standoff: 15}\nsafety:\n  allowed_modes: [GUIDED]\n  telemetry_timeout_s: 0.8\n"
                       "  autopilot: px4\n")
     assert c.follow == "vehicle"
     assert isinstance(c.follow_settings, FollowSettings) and c.follow_settings.stream_hz == 5.0
     assert c.follow_settings.gimbal.max_rate_deg_s == 20.0 and c.follow_settings.gimbal.kp == 2.0
     assert c.follow_settings.vehicle.standoff == 15.0
-    assert c.safety.allowed_modes == ("GUIDED",) and c.safety.target_lost_timeout_s == 0.8 and c.safety.autopilot == "px4"
+    assert c.safety.allowed_modes == ("GUIDED",) and c.safety.telemetry_timeout_s == 0.8 and c.safety.autopilot == "px4"
     assert cfg(tmp_path, "safety: {allowed_modes: null}\n").safety.allowed_modes is None
     assert cfg(tmp_path, "follow: {mode: vehicle}\n", "--follow", "gimbal").follow == "gimbal"    # the flag wins
 

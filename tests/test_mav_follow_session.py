@@ -141,7 +141,7 @@ def gate_case(reason: GateReason):
     """GateInputs that close the gate for ``reason`` (after following was allowed)."""
     now = 10.0
     hb = VehicleHeartbeat(ARMED, 4, now)
-    base = dict(follow_enabled=True, link_ok=True, heartbeat=hb, telemetry_time=now, target_seen_time=now)
+    base = dict(follow_enabled=True, link_ok=True, heartbeat=hb, telemetry_time=now, target_state="tracking")
     change = {
         GateReason.DISABLED: {"follow_enabled": False},
         GateReason.LINK_DOWN: {"link_ok": False},
@@ -150,8 +150,8 @@ def gate_case(reason: GateReason):
         GateReason.NOT_ARMED: {"heartbeat": VehicleHeartbeat(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, now)},
         GateReason.WRONG_MODE: {"heartbeat": VehicleHeartbeat(ARMED, 5, now)},
         GateReason.TELEMETRY_STALE: {"telemetry_time": now - 2},
-        GateReason.NO_TARGET: {"target_seen_time": None},
-        GateReason.TARGET_LOST: {"target_seen_time": now - 3},
+        GateReason.NO_TARGET: {"target_state": None},
+        GateReason.TARGET_LOST: {"target_state": "error"},   # companion/target.py: past its coast timeout
     }[reason]
     return GateInputs(**base), GateInputs(**{**base, **change}), now
 
