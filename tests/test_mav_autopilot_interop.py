@@ -159,8 +159,11 @@ def test_qgc_interval_after_track_and_stop_obeyed_within_bounds():
 
 
 def test_requestable_is_the_builder_table():
-    """One entry in camera_protocol.BUILDERS makes a message buildable and requestable."""
-    assert set(REQUESTABLE) == set(BUILDERS) - {0}
+    """One entry in camera_protocol.BUILDERS makes a message buildable and requestable (the video
+    stream's two only while the app streams)."""
+    from mav.camera_protocol import VIDEO_STREAM_MSG_IDS
+
+    assert set(REQUESTABLE) == set(BUILDERS) - {0} - set(VIDEO_STREAM_MSG_IDS)
     assert 350 in REQUESTABLE and set(CommandConfig().requestable) == set(REQUESTABLE)
 
 

@@ -83,13 +83,13 @@ def test_the_gate_decodes_modes_by_profile(autopilot, mav_type, custom_mode, rea
     in OFFBOARD never passed, a Plane in mode 4 did."""
     gate = SafetyGate(SafetyConfig())
     hb = VehicleHeartbeat(ARMED, custom_mode, 10.0, autopilot, mav_type)
-    assert gate.check(GateInputs(True, True, hb, 10.0, 10.0), 10.0).reason is reason
+    assert gate.check(GateInputs(True, True, hb, 10.0, "tracking"), 10.0).reason is reason
 
 
 def test_allowed_modes_by_name_or_any():
     hb = VehicleHeartbeat(ARMED, 5, 10.0)                                  # ArduCopter LOITER
-    assert SafetyGate(SafetyConfig(allowed_modes=("LOITER",))).check(GateInputs(True, True, hb, 10.0, 10.0), 10.0).allowed
-    assert SafetyGate(SafetyConfig(allowed_modes=None)).check(GateInputs(True, True, hb, 10.0, 10.0), 10.0).allowed
+    assert SafetyGate(SafetyConfig(allowed_modes=("LOITER",))).check(GateInputs(True, True, hb, 10.0, "tracking"), 10.0).allowed
+    assert SafetyGate(SafetyConfig(allowed_modes=None)).check(GateInputs(True, True, hb, 10.0, "tracking"), 10.0).allowed
     with pytest.raises(ValueError, match="allowed_modes"):
         SafetyConfig(allowed_modes="GUIDED")
     with pytest.raises(ValueError, match="autopilot"):
