@@ -48,7 +48,8 @@ def test_mavsdk_camera_plugin_lists_the_camera_with_default_options():
     sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
     try:
         assert sdk.add_any_connection(f"udpout://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
-        deadline = time.monotonic() + 20.0
+        t0 = time.monotonic()
+        deadline = t0 + 20.0
         cameras = []
         while not cameras and time.monotonic() < deadline:
             systems = sdk.get_systems()
@@ -59,6 +60,7 @@ def test_mavsdk_camera_plugin_lists_the_camera_with_default_options():
                     time.sleep(0.1)
             time.sleep(0.1)
         assert len(cameras) == 1, handler.summary()
+        print(f"MAVSDK Camera plugin listed the camera {time.monotonic() - t0:.1f} s after connecting")
         info = cameras[0]
         assert info.component_id == 100 and info.vendor_name == "dmtrack" and info.model_name == "dmtrack-companion"
         s = handler.summary()
