@@ -209,7 +209,7 @@ def live_session(tmp_path_factory):
         ap.start()  # the tlog has 2 s of telemetry before the first frame: about the companion's start-up
         hb = ap.wait_for(is_type("HEARTBEAT"), STARTUP_S)
         assert hb is not None, "no HEARTBEAT from the companion"
-        deadline = time.monotonic() + 8.0
+        deadline = time.monotonic() + STARTUP_S   # frames start once the models are loaded, after the first HEARTBEAT
         target = None
         while target is None and time.monotonic() < deadline:
             ap.poll(0.1)

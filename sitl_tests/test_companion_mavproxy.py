@@ -122,7 +122,7 @@ def test_mavproxy_selects_and_stops_a_track(tmp_path):
         router.start()
         assert mavproxy_said("Detected vehicle 1:100", STARTUP_S), "".join(seen) + stop(comp)
         target = None
-        end = time.monotonic() + 8.0
+        end = time.monotonic() + STARTUP_S   # frames start once the models are loaded, after the first HEARTBEAT
         while target is None and time.monotonic() < end:
             router.poll(0.1)
             target = pick_track(router)
