@@ -1,4 +1,4 @@
-"""The telemetry streams the companion needs, asked of the autopilot, and checked.
+"""The telemetry streams the companion needs, asked of the autopilot (once it is heard), and checked.
 
 Camera-motion compensation and geolocation need the vehicle attitude fast (ATTITUDE ≥ 50 Hz), the
 position, the autopilot's clock and the gimbal's attitude. ArduPilot's stream rates depend on its
@@ -68,8 +68,11 @@ class StreamRequests:
         self._short: set[str] = set()
 
     def observe(self, msg, now: float) -> None:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._started is None and src == self.autopilot:
+            self._started = now                  # nothing is asked or checked before the autopilot is heard
         q = self._arrivals.get(msg.get_type())
-        if q is not None and (msg.get_srcSystem(), msg.get_srcComponent()) in self.sources:
+        if q is not None and src in self.sources:
             q.append(now)
 
     def rate(self, name: str, now: float) -> float:
@@ -81,7 +84,7 @@ class StreamRequests:
     def tick(self, now: float) -> tuple[list, list[str]]:
         c = self.config
         if self._started is None:
-            self._started = now
+            return [], []
         cmds, reports = [], []
         checking = now - self._started >= c.check_after_s
         short = {n for n in self._wanted if checking and self.rate(n, now) < c.min_fraction * self._wanted[n]}

@@ -63,6 +63,8 @@ def msg_from(mtype, src):
 def test_streams_asked_for_then_checked_and_reported_once():
     cfg = StreamRequestConfig(rates_hz=(("ATTITUDE", 50.0), ("GLOBAL_POSITION_INT", 10.0), ("SYSTEM_TIME", 2.0)))
     sr = StreamRequests(cfg, (1, 1))
+    assert sr.tick(0.0) == ([], [])                          # no autopilot heard yet: nothing asked, nothing reported
+    sr.observe(msg_from("SYSTEM_TIME", (1, 1)), 0.0)
     cmds, reports = sr.tick(0.0)
     assert cmd_intervals(cmds) == {30: pytest.approx(20_000), 33: pytest.approx(100_000), 2: pytest.approx(500_000)}
     assert all((c.target_system, c.target_component) == (1, 1) for c in cmds) and reports == []
