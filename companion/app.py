@@ -366,6 +366,7 @@ class Companion:
         try:
             if self.tracker is None:
                 self._load()
+                started = time.perf_counter()   # FPS of the frames, not of the start-up
             if getattr(self.source, "started", True) is False:
                 self.source.start()
             while self.config.max_frames is None or self.stats.frames < self.config.max_frames:

@@ -5,8 +5,9 @@ a detection table, a tracker, the camera model, a pose provider over the tlog's 
 frame stamps (frames.csv) and/or a video. Per frame::
 
     t_k            frame stamp (frames.csv, else the video's PTS anchored at --video-start / creation_time)
-    H_k, source    cmc.motion_for_frame(k, t_k, gray_k)         telemetry | image | none (counted)
-    tracks         tracker.update(dets_k, frame_time=t_k, camera_motion=H_k)
+    result         companion.pipeline.FramePipeline.step(k, t_k, gray=gray_k, detections=dets_k): camera
+                   motion (telemetry | image | none, counted), lens in, tracker.update, lens out —
+                   the same steps as dmtrack-companion
 
 The capture latency (exposure = t_k − latency_s, DESIGN.md §2 "Time") is resolved once before the
 tracking pass (:func:`resolve_latency`): a given value, camera.yaml's ``latency_s``, or estimated by
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -162,6 +163,8 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
     """
     from dmtrack.geometry.cmc import make_cmc_source
 
+    from companion.pipeline import FramePipeline, PoseOnce
+
     started = time.perf_counter()
     summary = OfflineSummary(cmc_name=cmc_name)
     uses_telemetry = cmc_name in ("telemetry", "auto") and provider is not None
@@ -169,12 +172,11 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
         summary.latency = resolve_latency(
             latency, camera, provider, table=table, num_frames=num_frames, frame_times=frame_times, video=video,
             video_start=video_start, config=latency_config, image_config=image_config)
-    cmc = make_cmc_source(cmc_name, pose_provider=provider if uses_telemetry else None, camera=camera,
+    poses = PoseOnce(provider) if uses_telemetry else None
+    cmc = make_cmc_source(cmc_name, pose_provider=poses, camera=camera,
                           latency_s=summary.latency.value_s if summary.latency else None, image_config=image_config)
-    distorted = camera is not None and camera.has_distortion
-    if distorted:
-        from companion.detectors import distort_boxes, undistort_detections
-
+    pipeline = FramePipeline(tracker, camera, cmc, poses=poses,
+                             latency_s=summary.latency.value_s if summary.latency else 0.0)
     src = None
     need_gray = video is not None and cmc_name in ("image", "auto")
     if video is not None:
@@ -183,7 +185,7 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
     else:
         summary.time_source = "frames.csv"
     pending = None          # the next decoded video frame not yet used
-    cmc_s = trk_s = dec_s = 0.0
+    dec_s = 0.0
     try:
         for frame, dets in table.by_frame(num_frames):
             t, gray = None, None
@@ -200,31 +202,19 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
                 dec_s += time.perf_counter() - t0
             if frame_times is not None:
                 t = float(frame_times[frame - 1])
-            if t is None:
-                if src is not None and pending is None and frame_times is None:
-                    raise OfflineError(f"{video}: the video ended at frame {src.stats.frames} but the detections go on "
-                                       f"to frame {num_frames}; give --frame-times FRAMES.csv")
-                H = None            # a frame the video lacks (corrupt): no time, no compensation
-                cmc.reset()
-            else:
-                t0 = time.perf_counter()
-                H, _ = cmc.motion_for_frame(frame, t, gray)
-                cmc_s += time.perf_counter() - t0
-            if distorted:
-                dets = undistort_detections(dets, camera)
-            t0 = time.perf_counter()
-            tracks = tracker.update(dets, frame_time=t, camera_motion=H)
-            trk_s += time.perf_counter() - t0
-            if distorted and tracks:
-                boxes = distort_boxes(np.array([tr.xyxy for tr in tracks]), camera)
-                tracks = [replace(tr, xyxy=b) for tr, b in zip(tracks, boxes)]
-            writer.write_frame(frame, tracks)
+            if t is None and src is not None and pending is None and frame_times is None:
+                raise OfflineError(f"{video}: the video ended at frame {src.stats.frames} but the detections go on "
+                                   f"to frame {num_frames}; give --frame-times FRAMES.csv")
+            # a frame the video lacks (corrupt) has no time: no compensation, the tracks coast
+            result = pipeline.step(frame, t, gray=gray, detections=dets)
+            writer.write_frame(frame, [result.displayed(tr) for tr in result.tracks])
             summary.frames += 1
             if progress is not None:
                 progress(frame)
     finally:
         if src is not None:
             src.close()
+    cmc_s, trk_s = pipeline.seconds["cmc"] + pipeline.seconds["detect"], pipeline.seconds["track"]
     n = max(summary.frames, 1)
     summary.tracks = tracker.tracks_created
     summary.rows = writer.rows_written

@@ -20,6 +20,7 @@ Hooks: ``detector`` is any object with ``detect(frame, camera_motion=None)`` (an
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -103,6 +104,7 @@ class FramePipeline:
         self.latency_s = float(latency_s)
         self.global_position = global_position or (lambda pose: np.asarray(pose.position_ned, float))
         self.on_result: list[Callable[[FrameResult], None]] = []
+        self.seconds = {"cmc": 0.0, "detect": 0.0, "track": 0.0}   # wall time per step, summed
         self._distorted = camera is not None and camera.has_distortion
 
     def set_latency(self, latency_s: float) -> None:
@@ -125,18 +127,24 @@ class FramePipeline:
                 self.cmc.reset()
             dets = Detections.empty()
         else:
+            t0 = time.perf_counter()
             if self.poses is not None:
                 pose = self.poses(t - self.latency_s)
             if self.cmc is not None:
                 H, source = self.cmc.motion_for_frame(index, t, gray)
+            t1 = time.perf_counter()
             if detections is None:
                 detections = self.detector.detect(frame, camera_motion=H)
                 in_image = getattr(self.detector, "pixels", "image") == "image"
             else:
                 in_image = True
             dets = self._lens_in(detections) if in_image else detections
+            self.seconds["cmc"] += t1 - t0
+            self.seconds["detect"] += time.perf_counter() - t1
+        t0 = time.perf_counter()
         tracks = self.tracker.update(dets, frame_time=t, camera_motion=H)
         lost = self.tracker.lost_tracks()
+        self.seconds["track"] += time.perf_counter() - t0
         result = FrameResult(index, t, tracks, lost, self._lens_out(tracks + lost), H, source, pose, len(dets))
         for hook in self.on_result:
             hook(result)

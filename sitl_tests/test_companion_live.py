@@ -37,7 +37,9 @@ REC = Path(__file__).parent / "recordings" / "orbit_track"
 ACTIVE, COASTING, IDLE = 1, 8, 0
 GCS = (255, 190)
 CAMERA = (1, 100)
-STARTUP_S = 20.0            # interpreter + imports + first frame on a loaded 2-core machine
+STARTUP_S = 20.0            # interpreter + imports to the first camera HEARTBEAT on a loaded 2-core machine
+READY_S = 60.0              # ... to the first processed frame (the tracker's models load meanwhile)
+FIRST_FRAME_IN_TLOG_S = 2.0  # the recordings' tlogs start 2 s before their first frame
 
 
 def read_tlog(path: Path, skip=lambda m: False) -> list[tuple[float, bytes]]:
@@ -83,8 +85,25 @@ class Autopilot:
         self._t0: float | None = None
         self._next = 0
 
-    def start(self) -> None:
-        self._t0 = time.monotonic()
+    def start(self, offset_s: float = 0.0) -> None:
+        """Replay from ``offset_s`` into the recording (earlier records go out at once)."""
+        self._t0 = time.monotonic() - offset_s
+
+    def wait_ready(self, timeout: float) -> bool:
+        """Before the replay: GCS heartbeats every 0.5 s (a UDP peer learns where to send from what
+        it receives) until the companion's first track list, i.e. its first processed frame. The
+        companion serves MAVLink while its models load and plays a video file from when it is ready."""
+        end = time.monotonic() + timeout
+        next_hb = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_hb:
+                next_hb = time.monotonic() + 0.5
+                self.send_raw(self.gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                                        0, 0, 0).pack(self.gcs))
+            self.poll(0.1)
+            if any(r.msg.array_id > 0 for r in self.of_type("DEBUG_FLOAT_ARRAY")):   # frame ≥ 1 (frame 0: loading)
+                return True
+        return False
 
     @property
     def elapsed(self) -> float:
@@ -202,13 +221,16 @@ def live_session(tmp_path_factory):
     port = free_port()
     records = read_tlog(REC / "flight.tlog", skip=without_gcs_commands)
     ap = Autopilot(records, ("127.0.0.1", port))
+    launched = time.monotonic()
     proc = start_companion(port, out)
     log = ""
     events: dict = {}
     try:
-        ap.start()  # the tlog has 2 s of telemetry before the first frame: about the companion's start-up
-        hb = ap.wait_for(is_type("HEARTBEAT"), STARTUP_S)
-        assert hb is not None, "no HEARTBEAT from the companion"
+        assert ap.wait_ready(READY_S), "the companion never processed a frame"
+        events["ready"] = time.monotonic()
+        hbs = ap.of_type("HEARTBEAT")
+        assert hbs and hbs[0].t - launched < STARTUP_S, "no HEARTBEAT while the companion started"
+        ap.start(FIRST_FRAME_IN_TLOG_S)   # telemetry and video start together
         deadline = time.monotonic() + 8.0
         target = None
         while target is None and time.monotonic() < deadline:
@@ -235,13 +257,18 @@ def live_session(tmp_path_factory):
 
 
 def test_heartbeat_at_1hz_as_a_camera(live_session):
-    _, ap, _, log = live_session
+    """1 Hz once frames flow; while the models load (torch may hold the interpreter for seconds)
+    never a gap long enough for QGroundControl to drop the camera (src/Camera/QGCCameraManager.cc,
+    QGCCameraManager::_cameraTimeout: a camera silent for more than 5 s is removed)."""
+    _, ap, events, log = live_session
     hbs = ap.of_type("HEARTBEAT")
     assert len(hbs) >= 4, log
     for r in hbs:
         assert r.msg.type == mavlink.MAV_TYPE_CAMERA and r.msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID
-    gaps = [b.t - a.t for a, b in zip(hbs, hbs[1:])]
-    gaps.sort()
+    loading = [b.t - a.t for a, b in zip(hbs, hbs[1:]) if b.t <= events["ready"]]
+    assert max(loading, default=0.0) < 5.0, loading
+    running = [r for r in hbs if r.t > events["ready"]]
+    gaps = sorted(b.t - a.t for a, b in zip(running, running[1:]))
     median = gaps[len(gaps) // 2]
     assert 0.8 <= median <= 1.2, gaps
     assert max(gaps) <= 2.0, gaps
@@ -260,7 +287,7 @@ def test_commands_are_acknowledged(live_session):
 
 def test_status_stream_active_after_selection_idle_after_stop(live_session):
     _, ap, events, log = live_session
-    status = ap.of_type("CAMERA_TRACKING_IMAGE_STATUS")
+    status = ap.of_type("CAMERA_TRACKING_IMAGE_STATUS", since=events["ready"])   # frames flowing
     assert status, log
     t_first, t_last = status[0].t, status[-1].t
     rate = (len(status) - 1) / (t_last - t_first)
@@ -304,8 +331,8 @@ def test_summary_written_on_signal(tmp_path, sig):
     out = tmp_path / "out"
     proc = start_companion(port, out)
     try:
-        ap.start()
-        assert ap.wait_for(is_type("HEARTBEAT"), STARTUP_S) is not None, stop(proc)
+        assert ap.wait_ready(READY_S), stop(proc)
+        ap.start(FIRST_FRAME_IN_TLOG_S)
         ap.poll(1.0)
         proc.send_signal(sig)
         end = time.monotonic() + 10.0

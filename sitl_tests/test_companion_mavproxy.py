@@ -29,7 +29,7 @@ import time
 import pytest
 
 from test_companion_live import (  # noqa: I001 - helpers of the sibling live test
-    ACTIVE, IDLE, REC, STARTUP_S, Autopilot, free_port, pick_track, read_tlog, start_companion, stop,
+    ACTIVE, IDLE, READY_S, REC, STARTUP_S, Autopilot, free_port, pick_track, read_tlog, start_companion, stop,
 )
 from net_helpers import mavproxy_env  # noqa: E402 - tests/, on sys.path through the root conftest
 
@@ -122,7 +122,7 @@ def test_mavproxy_selects_and_stops_a_track(tmp_path):
         router.start()
         assert mavproxy_said("Detected vehicle 1:100", STARTUP_S), "".join(seen) + stop(comp)
         target = None
-        end = time.monotonic() + 8.0
+        end = time.monotonic() + READY_S      # the companion's models load, then its video plays
         while target is None and time.monotonic() < end:
             router.poll(0.1)
             target = pick_track(router)

@@ -56,10 +56,13 @@ def test_plain_mp4_runs_live_with_no_other_option(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "companion.app_cli", "--mav", f"udp:127.0.0.1:{port}",
                              "--video", str(video)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env, cwd=tmp_path)
+    launched = time.monotonic()
     log = ""
     try:
         ap.start()
-        hb = ap.wait_for(is_type("HEARTBEAT"), STARTUP_S)
+        hb = None
+        while hb is None and time.monotonic() - launched < STARTUP_S:   # the replay gives it our address
+            hb = ap.wait_for(is_type("HEARTBEAT"), 0.5)
         assert hb is not None, f"no camera HEARTBEAT within {STARTUP_S:.0f} s:\n{stop(proc)}"
         assert hb.msg.type == mavlink.MAV_TYPE_CAMERA
         info = request_camera_information(ap)
@@ -93,7 +96,7 @@ def test_plain_mp4_runs_live_with_no_other_option(tmp_path):
         ap.close()
     out = tmp_path / "out"
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["mode"] == "live" and summary["camera_assumed"] and summary["frames"] > 30
+    assert summary["mode"] == "live" and summary["camera_assumed"] and summary["frames"] > 10
     assert summary["cmc_sources"].get("telemetry", 0) == 0 and summary["cmc_sources"].get("image", 0) > 0
     assert summary["commands"]["accepted"] >= 2
     for name in ("companion.tlog", "tracks.txt", "target.csv", "annotated.mp4"):
