@@ -45,8 +45,9 @@ Velocity (NED, m/s). A least-squares slope over the matched ground fixes of the 
 
     v = Σ (t_i − t̄)(p_i − p̄) / Σ (t_i − t̄)²,   |v| clipped to max_target_speed_m_s
 
-A fix implying a jump faster than ``max_target_speed_m_s`` from the previous one restarts the
-window (a new object, a bad fix): a velocity never differences two objects. The window is cleared
+A fix implying a jump faster than twice ``max_target_speed_m_s`` from the previous one restarts the
+window (a new object, a bad fix; twice, since consecutive fixes are noisy: 0.5 m of noise at
+30 fps reads 15 m/s): a velocity never differences two objects. The window is cleared
 on every select, release and re-acquisition.
 """
 from __future__ import annotations
@@ -319,7 +320,7 @@ class Target:
             t0, p0 = self._fixes[-1]
             if t <= t0:
                 return
-            if np.linalg.norm(p - p0) / (t - t0) > c.max_target_speed_m_s:
+            if np.linalg.norm(p - p0) / (t - t0) > 2.0 * c.max_target_speed_m_s:
                 self._fixes.clear()                  # an implausible jump: start again from here
         self._fixes.append((t, p))
         while self._fixes and t - self._fixes[0][0] > c.velocity_window_s:

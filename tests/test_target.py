@@ -1,0 +1,196 @@
+"""companion.target.Target: selection events, status timers, re-acquisition, velocity."""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from companion.target import Target, TargetConfig, TargetState
+from dmtrack.types import Track, TrackState
+from mav.commands import Select
+
+W, H = 640, 480
+
+
+def trk(i, x1, y1, x2, y2, state=TrackState.TRACKED, age=30, v=(0.0, 0.0)):
+    return Track(i, np.array([x1, y1, x2, y2], float), 0.9, 0, state, velocity=np.array(v, float), age=age)
+
+
+TRACKS = [trk(1, 100, 100, 200, 200), trk(2, 150, 150, 400, 400), trk(3, 600, 300, 640, 340)]
+BOXES = [t.xyxy for t in TRACKS]
+
+
+def point(x, y, r=0.0):
+    return Select("point", x=x / W, y=y / H, radius=r)
+
+
+def test_point_inside_picks_the_smallest_containing_box():
+    tg = Target()
+    assert tg.select(point(175, 175), TRACKS, BOXES, (W, H)) == 1        # inside 1 and 2
+    assert tg.select(point(300, 300), TRACKS, BOXES, (W, H)) == 2
+
+
+def test_point_outside_takes_nearest_centre_within_radius_and_keeps_the_old_one_otherwise():
+    tg = Target()
+    # (560, 320) is 60 px from track 3's centre (620, 320); radius 0.1 * 640 = 64 px
+    assert tg.select(point(560, 320, 0.1), TRACKS, BOXES, (W, H)) == 3
+    assert tg.select(point(560, 320, 0.05), TRACKS, BOXES, (W, H)) is None
+    assert tg.selected_id == 3                                              # nothing there: kept
+
+
+def test_rectangle_and_id():
+    tg = Target()
+    assert tg.select(Select("rect", x1=140 / W, y1=140 / H, x2=410 / W, y2=410 / H), TRACKS, BOXES, (W, H)) == 2
+    assert tg.select(Select("rect", x1=0, y1=0, x2=0.01, y2=0.01), TRACKS, BOXES, (W, H)) is None
+    assert tg.select(Select("id", track_id=3), TRACKS, BOXES, (W, H)) == 3
+    assert tg.select(Select("id", track_id=9), TRACKS, BOXES, (W, H)) is None
+
+
+def test_a_click_is_matched_against_the_displayed_boxes_not_the_undistorted_ones():
+    """Track 1 is at (100..200) in undistorted pixels but displayed at (300..400) (a lens): a
+    click at 350 means track 1, a click at 150 (where only its undistorted box is) nothing."""
+    tracks = [trk(1, 100, 100, 200, 200)]
+    display = [np.array([300.0, 300, 400, 400])]
+    tg = Target()
+    assert tg.select(point(150, 150), tracks, display, (W, H)) is None
+    assert tg.select(point(350, 350), tracks, display, (W, H)) == 1
+
+
+def test_tracking_coasting_error_then_idle():
+    tg = Target(TargetConfig(coast_timeout_s=1.0, lost_timeout_s=3.0))
+    a = trk(1, 100, 100, 140, 140)
+    tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+    assert tg.update([a], [], 0.0).state == TargetState.TRACKING
+    lost = [trk(1, 100, 100, 140, 140, TrackState.LOST)]
+    assert tg.update([], lost, 0.5).state == TargetState.COASTING
+    assert tg.update([], lost, 1.0).state == TargetState.COASTING
+    s = tg.update([], [], 1.5)                   # the tracker dropped it; searching
+    assert s.state == TargetState.ERROR and s.track is None and tg.selected_id == 1
+    assert tg.update([], [], 2.9).state == TargetState.ERROR
+    assert tg.update([], [], 3.1).state == TargetState.IDLE and tg.selected_id is None
+    assert "lost for more than 3" in tg.released_reason
+
+
+def test_coasting_after_the_tracker_dropped_the_id_reports_the_prediction():
+    tg = Target(TargetConfig(coast_timeout_s=1.0))
+    a = trk(1, 100, 100, 140, 140, v=(3.0, 0.0))
+    tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+    tg.update([a], [], 0.0)
+    s = tg.update([], [], 0.1)
+    assert s.state == TargetState.COASTING and s.track.track_id == 1
+    assert s.track.xyxy[0] == pytest.approx(103.0)                  # moved by its own velocity
+
+
+def run_gap(tg, target_id, candidate, frames_lost_in_tracker):
+    """Target 1 matched at t = 0, then unmatched; the tracker holds it for
+    ``frames_lost_in_tracker`` frames, then drops it. ``candidate`` is present from frame 1 on."""
+    a = trk(target_id, 100, 100, 140, 140)
+    tg.select(Select("id", track_id=target_id), [a], [a.xyxy], (W, H), now=0.0)
+    tg.update([a], [], 0.0)
+    states = []
+    for k in range(1, 20):
+        lost = [trk(target_id, 100, 100, 140, 140, TrackState.LOST)] if k <= frames_lost_in_tracker else []
+        c = [candidate(k)] if candidate(k) is not None else []
+        states.append(tg.update(c, lost, k / 30))
+    return states
+
+
+def test_reacquired_only_after_the_tracker_dropped_the_id():
+    tg = Target()
+    states = run_gap(tg, 1, lambda k: trk(7, 102, 101, 143, 141, age=k), frames_lost_in_tracker=5)
+    assert [s.state for s in states[:5]] == [TargetState.COASTING] * 5      # id 1 still held: no take-over
+    assert tg.selected_id == 7 and states[5].state == TargetState.TRACKING and states[5].reacquired
+    assert states[5].track.track_id == 7 and tg.reacquisitions == 1
+    assert all(s.state == TargetState.TRACKING and not s.reacquired for s in states[6:])
+
+
+def test_the_tracker_rematching_the_id_changes_nothing():
+    tg = Target()
+    a = trk(1, 100, 100, 140, 140)
+    tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+    tg.update([a], [], 0.0)
+    tg.update([trk(7, 100, 100, 140, 140, age=1)], [trk(1, 100, 100, 140, 140, TrackState.LOST)], 0.1)
+    s = tg.update([a, trk(7, 100, 100, 140, 140, age=2)], [], 0.2)
+    assert s.state == TargetState.TRACKING and s.track.track_id == 1 and tg.reacquisitions == 0
+
+
+@pytest.mark.parametrize("candidate, why", [
+    (lambda k: trk(7, 102, 101, 143, 141, age=200), "a neighbour that existed before the loss"),
+    (lambda k: trk(7, 90, 90, 160, 160, age=k), "twice the size"),
+    (lambda k: trk(7, 400, 100, 440, 140, age=k), "far from the prediction"),
+    (lambda k: trk(7, 102, 101, 143, 141, age=k + 10, v=(12.0, 0.0)), "moving differently"),
+])
+def test_no_takeover_by_an_incompatible_track(candidate, why):
+    tg = Target()
+    states = run_gap(tg, 1, candidate, frames_lost_in_tracker=2)
+    assert tg.reacquisitions == 0 and tg.selected_id == 1, why
+    assert states[-1].state == TargetState.COASTING                      # still searching (0.63 s < 2 s)
+
+
+def ground_locate(metres_per_px):
+    """A nadir-like geometry: ground NED = pixel centre × scale (fixed pose)."""
+    def locate(xyxy, sigma=1.0):
+        c = (np.asarray(xyxy[:2]) + np.asarray(xyxy[2:])) / 2
+        return SimpleNamespace(position_ned=np.array([c[1] * metres_per_px, c[0] * metres_per_px, 0.0]),
+                               h_accuracy=1.0, slant_range=30.0)
+    return locate
+
+
+def test_on_the_ground_when_geometry_is_given():
+    """At 0.5 m/px a candidate 25 px away in the image is 12.5 m away on the ground: beyond the
+    ground gate at Δt ≈ 0.1 s (4 + 4·0.1 m) although well inside the image gate."""
+    near = Target()
+    a = trk(1, 100, 100, 140, 140)
+    for tg, scale in ((near, 0.05), (Target(), 0.5)):
+        tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+        tg.update([a], [], 0.0, locate=ground_locate(scale))
+        s = tg.update([trk(7, 125, 100, 165, 140, age=1)], [], 0.1, locate=ground_locate(scale))
+        assert s.reacquired == (scale == 0.05)
+
+
+def test_velocity_reset_on_every_select_and_bounded():
+    """Object A at rest at north 0, object B at rest at north 2 m: selecting B right after A (no
+    STOP) must not report the 2 m step as a velocity (60 m/s between consecutive fixes: below the
+    jump rule, so only the reset on select keeps it out); a 10 m/s object under an 8 m/s bound
+    reads 8 m/s in its own direction."""
+    locate = ground_locate(1.0)     # 1 m per pixel: the box centre's row is north, its column east
+    tg = Target()
+    a, b = trk(1, 0, -20, 40, 20), trk(2, 0, -18, 40, 22)
+    tg.select(Select("id", track_id=1), [a, b], [a.xyxy, b.xyxy], (W, H), now=0.0)
+    for k in range(30):
+        s = tg.update([a, b], [], k / 30, locate=locate)
+    assert np.allclose(s.velocity, 0, atol=1e-9)
+    tg.select(Select("id", track_id=2), [a, b], [a.xyxy, b.xyxy], (W, H), now=1.0)
+    assert tg.last_seen == 1.0
+    seen = [tg.update([a, b], [], 1.0 + k / 30, locate=locate).velocity for k in range(30)]
+    assert all(np.all(np.isnan(v)) for v in seen[:9])                 # < velocity_min_span_s of B's fixes
+    assert all(np.allclose(v, 0, atol=1e-9) for v in seen[10:])
+    tg.release()
+    assert tg.update([a, b], [], 2.0).state == TargetState.IDLE
+    moving = Target(TargetConfig(max_target_speed_m_s=8.0))
+    for k in range(30):
+        x = 10.0 * k / 30               # 10 m/s east
+        c = trk(3, x, 0, x + 40, 40, v=(10 / 30, 0))
+        if k == 0:
+            moving.select(Select("id", track_id=3), [c], [c.xyxy], (W, H), now=0.0)
+        s = moving.update([c], [], k / 30, locate=locate)
+    assert np.linalg.norm(s.velocity) == pytest.approx(8.0)            # clipped to max_target_speed_m_s
+    assert s.velocity[1] > 0                                            # east, the direction kept
+
+
+def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
+    locate = ground_locate(1.0)
+    tg = Target()
+    a = trk(1, 0, 0, 40, 40)
+    tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+    for k in range(20):
+        tg.update([a], [], k / 30, locate=locate)
+    far = trk(1, 300, 0, 340, 40)           # 300 m in 1/30 s: not the same object
+    s = tg.update([far], [], 20 / 30, locate=locate)
+    assert np.all(np.isnan(s.velocity))
+
+
+@pytest.mark.parametrize("field, value", [("coast_timeout_s", 0.0), ("max_target_speed_m_s", -1.0),
+                                          ("size_ratio", 0.5), ("min_motion_age", 1.5)])
+def test_config_validated(field, value):
+    with pytest.raises(ValueError, match=field):
+        TargetConfig(**{field: value})
