@@ -1,0 +1,166 @@
+"""The selected target on unseen recordings: ACTIVE with IoU ≥ 0.5 on each selection window.
+
+    python bench/bench_selection.py                          # seeds 2000-2005 (test split), replay
+    python bench/bench_selection.py --seeds 2000-2011 --live # also played live over UDP
+
+Per seed (test split 2000-2999, never used for tuning): the generator (``python -m
+companion.sim.cli``, preset cycling orbit / hover / oblique, 300 frames 640x360) makes the
+recording twice: first without video to pick the ground station's targets from the ground truth
+(seeded: a gt object visible ≥ 0.8 and ≥ 20 px at the selecting frame, present in ≥ 80 % of the
+next 120 frames), then with video and the commands ``30:track_point:A``, ``150:track_rect:B``
+(a switch, no STOP between) and ``280:stop``. The companion replays it (``--mav flight.tlog``,
+``dets:`` its det.txt, ``--status-hz 30``) and, with ``--live``, plays it live: the test process
+re-sends the tlog over UDP in real time (commands included) while the video is paced like a
+camera. :mod:`companion.sim.selection_score` scores target.csv per selection window.
+
+Targets (issue 13): replay ≥ 95 % of each window's visible frames ACTIVE (no COASTING) with IoU
+≥ 0.5, gaps ≤ 2 s COASTING and ACTIVE again ≤ 0.5 s after the target is detected again; live ≥ 80 %.
+Recordings are cached under bench/out/selection/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "bench" / "out" / "selection"
+PRESETS = ("orbit", "hover", "oblique")
+sys.path.insert(0, str(ROOT))
+
+
+def sim(args: list[str]) -> None:
+    subprocess.run([sys.executable, "-m", "companion.sim.cli", *args], cwd=ROOT, check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+def pick_targets(truth: Path, seed: int, frames=(30, 150), span: int = 120) -> list[int]:
+    from dmtrack.formats.mot import read_mot_results
+
+    gt = read_mot_results(truth / "gt" / "gt.txt")
+    vis = gt.extra["visibility"]
+    rng = np.random.default_rng(seed)
+    chosen = []
+    for f in frames:
+        here = gt.frame == f
+        size = np.sqrt((gt.xyxy[:, 2] - gt.xyxy[:, 0]) * (gt.xyxy[:, 3] - gt.xyxy[:, 1]))
+        ok = []
+        for i in np.flatnonzero(here & (vis >= 0.8) & (size >= 20)):
+            gid = gt.id[i]
+            present = np.sum((gt.id == gid) & (gt.frame > f) & (gt.frame <= f + span))
+            if present >= 0.8 * span and gid not in chosen:
+                ok.append(int(gid))
+        if not ok:
+            raise RuntimeError(f"seed {seed}: no target to select at frame {f}")
+        chosen.append(int(rng.choice(sorted(ok))))
+    return chosen
+
+
+def make_recording(seed: int, frames: int = 300) -> Path:
+    preset = PRESETS[seed % len(PRESETS)]
+    rec = OUT / f"{preset}_{seed}"
+    if (rec / "meta.json").exists():
+        return rec
+    truth = OUT / f"truth_{seed}"
+    common = ["--preset", preset, "--seed", str(seed), "--frames", str(frames), "--width", "640", "--height", "360"]
+    sim([*common, "--no-video", "--out", str(truth)])
+    a, b = pick_targets(truth, seed)
+    sim([*common, "--crf", "32", "--command", f"30:track_point:{a}", "--command", f"150:track_rect:{b}",
+         "--command", "280:stop", "--out", str(rec)])
+    return rec
+
+
+def replay(rec: Path, out: Path) -> None:
+    from companion.app import AppConfig, Companion
+    from companion.app_cli import open_pipeline
+
+    cfg = AppConfig(video=str(rec / "video.mp4"), frame_times=str(rec / "frames.csv"), mav=str(rec / "flight.tlog"),
+                    camera=str(rec / "camera.yaml"), detector=f"dets:{rec / 'det.txt'}", out=str(out),
+                    annotate=False, status_hz=30.0)
+    camera, source, detector, link = open_pipeline(cfg)
+    try:
+        Companion(cfg, camera, source, detector, link).run()
+    finally:
+        link.close()
+        source.close()
+
+
+def live(rec: Path, out: Path) -> None:
+    """The companion on UDP; this process re-sends the tlog (commands included) in real time from
+    the companion's first processed frame on (sitl_tests/test_companion_live.py's Autopilot)."""
+    sys.path.insert(0, str(ROOT / "sitl_tests"))
+    sys.path.insert(0, str(ROOT / "tests"))
+    from net_helpers import free_port
+    from test_companion_live import FIRST_FRAME_IN_TLOG_S, READY_S, Autopilot, read_tlog
+
+    port = free_port()
+    ap = Autopilot(read_tlog(rec / "flight.tlog"), ("127.0.0.1", port))
+    cmd = [sys.executable, "-m", "companion.app_cli", "--mav", f"udp:127.0.0.1:{port}", "--video", str(rec / "video.mp4"),
+           "--camera", str(rec / "camera.yaml"), "--detector", f"dets:{rec / 'det.txt'}", "--no-annotate",
+           "--status-hz", "30", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT), MAVLINK20="1"))
+    try:
+        if not ap.wait_ready(READY_S):
+            raise RuntimeError("the live companion never processed a frame")
+        ap.start(FIRST_FRAME_IN_TLOG_S)
+        end = time.monotonic() + 60.0
+        while proc.poll() is None and time.monotonic() < end:
+            ap.poll(0.1)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        ap.close()
+
+
+def main() -> int:
+    from companion.sim.selection_score import score_run
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="2000-2005", help="A-B or comma list, within the test split 2000-2999")
+    p.add_argument("--live", action="store_true", help="also play each recording live over UDP")
+    args = p.parse_args()
+    if "-" in args.seeds:
+        lo, hi = (int(v) for v in args.seeds.split("-"))
+        seeds = list(range(lo, hi + 1))
+    else:
+        seeds = [int(v) for v in args.seeds.split(",")]
+    assert all(2000 <= s <= 2999 for s in seeds), "test split only (2000-2999)"
+    rows = []
+    for seed in seeds:
+        rec = make_recording(seed)
+        for mode in ("replay", "live") if args.live else ("replay",):
+            out = OUT / "runs" / f"{rec.name}_{mode}"
+            (replay if mode == "replay" else live)(rec, out)
+            summary = json.loads((out / "summary.json").read_text())
+            for w in score_run(rec, out / "target.csv"):
+                gaps = [g for g in w.gaps if g[1] - g[0] + 1 >= 3]   # gaps of ≥ 3 frames (0.1 s)
+                rows.append({"rec": rec.name, "mode": mode, "target": w.target_id, "window": [w.first, w.last],
+                             "visible": w.visible, "share": w.share,
+                             "gaps": len(gaps), "gaps_coasting": float(np.mean([g[2] for g in gaps])) if gaps else None,
+                             "gaps_recovered_0.5s": sum(g[3] <= 0.5 for g in gaps),
+                             "reacquisitions": summary["reacquisitions"]})
+                r = rows[-1]
+                print(f"{r['rec']:14s} {mode:6s} target {r['target']:3d} frames {w.first}-{w.last}: "
+                      f"{r['share']:.1%} of {w.visible} visible frames; gaps ≥ 0.1 s {r['gaps']} "
+                      f"(recovered ≤ 0.5 s: {r['gaps_recovered_0.5s']}); re-acquisitions {r['reacquisitions']}",
+                      flush=True)
+    for mode in ("replay", "live"):
+        shares = [r["share"] for r in rows if r["mode"] == mode]
+        if shares:
+            print(f"{mode}: {len(shares)} windows, min {min(shares):.1%}, median {np.median(shares):.1%}, "
+                  f"windows ≥ {95 if mode == 'replay' else 80} %: "
+                  f"{sum(s >= (0.95 if mode == 'replay' else 0.80) for s in shares)}/{len(shares)}")
+    (OUT / "results.json").write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
