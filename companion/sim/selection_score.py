@@ -7,10 +7,14 @@ Inputs: the recording folder (meta.json ``commands``: the ground station's selec
 A selection window runs from the frame after a selecting command (track_point / track_rect /
 select on gt id g) to the frame before the next command (or the last frame). In it:
 
-    visible   frames where g's visibility ≥ ``min_visibility``
+    visible   frames where g's visibility ≥ ``min_visibility`` and the detector saw it (a row of
+              det.txt with IoU ≥ 0.5 with g's box, any score): ACTIVE means confirmed in this
+              frame's image, which a frame without a detection of g cannot be — those frames are
+              the gaps below, where COASTING is the right answer
     good      visible frames whose state is 'tracking' (ACTIVE without COASTING) and whose box
               has IoU ≥ 0.5 with g's ground-truth box
     share     good / visible                           (issue 13 target: ≥ 0.95 per window)
+    share_all good / frames with visibility ≥ min_visibility (detected or not), for reference
 
 Gaps: maximal runs of frames in the window where no detection of det.txt overlaps g's box with
 IoU ≥ 0.5 (occluded or undetected), of at most ``max_gap_s``. For each gap: ``coasting`` = the
@@ -42,15 +46,21 @@ class WindowScore:
     last: int
     visible: int = 0
     good: int = 0
+    visible_all: int = 0
+    good_all: int = 0
     gaps: list = field(default_factory=list)   # (first, last, coasting share, recovery_s)
 
     @property
     def share(self) -> float:
         return self.good / self.visible if self.visible else math.nan
 
+    @property
+    def share_all(self) -> float:
+        return self.good_all / self.visible_all if self.visible_all else math.nan
+
     def as_dict(self) -> dict:
         return {"target_id": self.target_id, "frames": [self.first, self.last], "visible": self.visible,
-                "good": self.good, "share": self.share, "gaps": self.gaps}
+                "good": self.good, "share": self.share, "share_all": self.share_all, "gaps": self.gaps}
 
 
 def _commands(meta: dict) -> list[dict]:
@@ -107,8 +117,11 @@ def score_run(rec: Path, target_csv: Path, min_visibility: float = 0.5, max_gap_
                 good = iou_matrix(box, log["xyxy"][i][None])[0, 0] >= 0.5
             good_at[f] = bool(good)
             if vis[row[0]] >= min_visibility:
-                w.visible += 1
-                w.good += good
+                w.visible_all += 1
+                w.good_all += bool(good)
+                if detected_at[f]:
+                    w.visible += 1
+                    w.good += bool(good)
         f = first
         while f <= last:                               # gaps in the detections of g
             if detected_at[f] or f == first:
