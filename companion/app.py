@@ -328,6 +328,8 @@ class Companion:
         """Process the whole source (or max_frames); returns the run summary."""
         self._open_outputs()
         self._open_stream()
+        if getattr(self.source, "started", True) is False:   # a file played live starts now (app_cli.open_pipeline)
+            self.source.start()
         started = time.perf_counter()
         wall0 = time.monotonic()
         first_frame_time = None
@@ -345,6 +347,8 @@ class Companion:
                 self.process(frame, now=frame.time if self.config.replay else time.time(), arrived=arrived)
         finally:
             self.stats.wall_s = time.perf_counter() - started
+            if self._stream_out is not None:
+                self._stream_out.close()   # flushed first: the summary counts every frame it sent
             summary = self.summary()
             self._close_outputs(summary)
         return summary
@@ -615,7 +619,7 @@ class Companion:
         }
 
     def _close_outputs(self, summary: dict) -> None:
-        for out in (self._tracks_out, self._video_out, self._stream_out, self._tlog):
+        for out in (self._tracks_out, self._video_out, self._tlog):
             if out is not None:
                 try:
                     out.close()

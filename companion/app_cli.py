@@ -191,7 +191,9 @@ def open_pipeline(cfg: AppConfig):
     except (SourceError, ValueError, TypeError) as exc:
         raise CliError(str(exc)) from None
     if not cfg.replay and getattr(source, "live", False) is False:
-        source = LiveReader(source, paced=True, speed=cfg.speed or 1.0)  # a file played like a camera
+        # a file played like a camera, from its first frame once the app runs (Companion.run starts it),
+        # however long the start-up takes (seconds on a loaded machine: the whole file was "missed")
+        source = LiveReader(source, paced=True, speed=cfg.speed or 1.0, start=False)
     elif not cfg.replay:
         source = LiveReader(source)
     try:

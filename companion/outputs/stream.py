@@ -195,6 +195,7 @@ class VideoStream:
             self._log.writerow(["frame", "rtp_pts", "t_frame", "t_sent"])
         self._queue: queue.Queue = queue.Queue(maxsize=c.queue_size)
         self._failed = False
+        self._closed = False
         self._worker = threading.Thread(target=self._encode_loop, name="video-stream", daemon=True)
         self._worker.start()
         log.info("streaming %dx%d H.264 RTP to udp:%s:%d (payload %d, %d kbit/s, GOP %d)%s", *self.size, c.host,
@@ -263,6 +264,10 @@ class VideoStream:
                 "sdp": str(self.sdp_path) if self.sdp_path else None}
 
     def close(self) -> None:
+        """Encode what is queued, flush the encoder, close the socket (once; later calls do nothing)."""
+        if self._closed:
+            return
+        self._closed = True
         self._queue.put(None)
         self._worker.join(timeout=10)
         try:

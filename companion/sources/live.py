@@ -59,6 +59,11 @@ class LiveReader:
     def start(self) -> None:
         self._thread.start()
 
+    @property
+    def started(self) -> bool:
+        """The capture thread has been started (``start=False`` defers it to ``start()``)."""
+        return self._thread.ident is not None
+
     # -- capture thread ---------------------------------------------------------------------------
     def _run(self) -> None:
         t0_wall = t0_frame = None
