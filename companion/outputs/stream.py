@@ -33,6 +33,7 @@ from __future__ import annotations
 import csv
 import ipaddress
 import logging
+import os
 import queue
 import threading
 import time
@@ -69,6 +70,9 @@ class StreamConfig:
     preset        x264 speed preset (ultrafast: least CPU)
     queue_size    frames waiting for the encoder before new ones are dropped (1-2: low latency)
     packet_size   largest RTP packet in bytes (below a 1500-byte Ethernet / Wi-Fi MTU)
+    nice          niceness added to the encoder thread (and the x264 threads it starts; Linux, where
+                  a thread's priority is its own): on a busy companion computer the tracker keeps
+                  the CPU and the stream drops frames instead (0 = same priority)
     """
 
     host: str
@@ -80,6 +84,7 @@ class StreamConfig:
     preset: str = "ultrafast"
     queue_size: int = 2
     packet_size: int = 1200
+    nice: int = 10
 
     def __post_init__(self) -> None:
         try:
@@ -97,6 +102,8 @@ class StreamConfig:
             raise ValueError(f"stream gop must be 1..600 frames, got {self.gop!r}")
         if not (isinstance(self.queue_size, int) and 1 <= self.queue_size <= 64):
             raise ValueError(f"stream queue_size must be 1..64, got {self.queue_size!r}")
+        if not (isinstance(self.nice, int) and 0 <= self.nice <= 19):
+            raise ValueError(f"stream nice must be 0..19, got {self.nice!r}")
         if not (isinstance(self.packet_size, int) and 200 <= self.packet_size <= 65000):
             raise ValueError(f"stream packet_size must be 200..65000 bytes, got {self.packet_size!r}")
 
@@ -230,6 +237,12 @@ class VideoStream:
     def _encode_loop(self) -> None:
         import av
 
+        if self.config.nice and hasattr(os, "setpriority") and hasattr(threading, "get_native_id"):
+            try:  # this thread only (Linux); x264's threads, started from it at the first encode, inherit it
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                               os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + self.config.nice)
+            except OSError as exc:
+                log.debug("stream: could not lower the encoder thread's priority: %s", exc)
         while True:
             item = self._queue.get()
             if item is None:
