@@ -445,7 +445,7 @@ class Companion:
             if self.tracker is None:
                 self._load()
                 started = time.perf_counter()   # FPS of the frames, not of the start-up
-            if getattr(self.source, "started", True) is False:
+            if getattr(self.source, "started", True) is False:   # a file played live starts now (app_cli.open_pipeline)
                 self.source.start()
             while self.config.max_frames is None or self.stats.frames < self.config.max_frames:
                 frame = self._next_frame()
@@ -462,6 +462,8 @@ class Companion:
             self._now = self.clock.unix()
             self.follower.stop("shutdown", self.clock.now(), self._vehicle_hb, self._boot_ms())
             self.stats.wall_s = time.perf_counter() - started
+            if self._stream_out is not None:
+                self._stream_out.close()   # flushed first: the summary counts every frame it sent
             summary = self.summary()
             self._close_outputs(summary)
         return summary
