@@ -226,6 +226,17 @@ def open_pipeline(cfg: AppConfig):
     return camera, source, detector, link
 
 
+def _mark_failed(out: str | None, error: str) -> None:
+    """summary.json of a run that stopped on an error says so: it is not a complete run's."""
+    path = Path(out or "out") / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+        summary.update(completed=False, error=error)
+        path.write_text(json.dumps(summary, indent=2))
+    except (OSError, ValueError):
+        pass  # no summary was written: nothing looks complete
+
+
 def _terminate(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -255,10 +266,15 @@ def main(argv: list[str] | None = None) -> int:
         summary = app.summary()
         print("dmtrack-companion: interrupted", file=sys.stderr)
     except Exception as exc:  # noqa: BLE001 - outputs and summary are already closed by run()
+        from companion.sources import SourceError
+
         log.debug("run failed", exc_info=True)
-        print(f"dmtrack-companion: error: the run stopped: {type(exc).__name__}: {exc} "
-              f"(outputs so far are in {cfg.out}/; -v shows the traceback)", file=sys.stderr)
-        return 1
+        bad_input = isinstance(exc, SourceError)  # the video / frames.csv, named in the message
+        what = str(exc) if bad_input else f"{type(exc).__name__}: {exc}"
+        _mark_failed(cfg.out, what)
+        print(f"dmtrack-companion: error: the run stopped: {what} (outputs so far are in {cfg.out}/, "
+              f"summary.json marked \"completed\": false; -v shows the traceback)", file=sys.stderr)
+        return 2 if bad_input else 1
     finally:
         if link is not None:
             link.close()

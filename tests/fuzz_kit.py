@@ -30,6 +30,7 @@ import contextlib
 import dataclasses
 import hashlib
 import io
+import json
 import logging
 import os
 import shutil
@@ -44,7 +45,7 @@ from pathlib import Path
 from typing import Callable
 
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -347,6 +348,11 @@ class Seeds:
     def __getitem__(self, name: str) -> Path:
         return self.files[name]
 
+    @classmethod
+    def load(cls, root: Path) -> "Seeds":
+        """The seeds build_seeds wrote under root (for worker processes)."""
+        return cls(Path(root), {p.name: p for p in Path(root).iterdir() if p.is_file()})
+
 
 def _first_frames_text(src: Path, dst: Path, frames: int, header: bool = False) -> None:
     keep = []
@@ -484,11 +490,20 @@ class Entry:
     program   key of PROGRAMS
     argv      (fuzzed path, seeds, out dir) -> argv (without the program name)
     produces  (out dir) -> the files a successful run leaves (checked present on 0, absent on 2)
+    marked    (out dir) -> True when the outputs a failed run left say that it failed
     """
 
     program: str
     argv: Callable
     produces: Callable
+    marked: Callable = lambda out: False
+
+
+def _summary_marked_failed(out: Path) -> bool:
+    try:
+        return json.loads((out / "run" / "summary.json").read_text()).get("completed") is False
+    except (OSError, ValueError):
+        return False
 
 
 def _companion(**swap):
@@ -501,7 +516,8 @@ def _companion(**swap):
             a[k] = v.format(p=p) if isinstance(v, str) else v(p, s)
         flat = [str(x) for k, v in a.items() if v is not None for x in (k, v)]
         return flat + ["--out", str(out / "run"), "--no-annotate", "--latency", "0", "--max-frames", str(SEED_FRAMES)]
-    return Entry("dmtrack-companion", argv, lambda out: [out / "run" / "summary.json", out / "run" / "tracks.txt"])
+    return Entry("dmtrack-companion", argv, lambda out: [out / "run" / "summary.json", out / "run" / "tracks.txt"],
+                 _summary_marked_failed)
 
 
 def _track(extra=lambda p, s: [], dets=lambda p, s: s["det.txt"], config=True):
@@ -668,7 +684,8 @@ def run_subprocess(program: str, argv: list[str], timeout_s: float) -> Outcome:
         p = subprocess.run([sys.executable, "-m", PROGRAMS[program], *argv], capture_output=True, text=True,
                            errors="replace", timeout=timeout_s, cwd=ROOT, env=env, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired as exc:
-        return Outcome(None, str(exc.stderr or ""), str(exc.stdout or ""), time.perf_counter() - t0, True)
+        text = [x.decode(errors="replace") if isinstance(x, bytes) else (x or "") for x in (exc.stderr, exc.stdout)]
+        return Outcome(None, text[0], text[1], time.perf_counter() - t0, True)
     return Outcome(p.returncode, p.stderr, p.stdout, time.perf_counter() - t0)
 
 
@@ -676,8 +693,9 @@ def error_lines(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ": error: " in ln or ln.startswith(("ERROR ", "CRITICAL "))]
 
 
-def violations(o: Outcome, fuzzed: Path, produced: list[Path]) -> list[str]:
-    """What in this run breaks the contract (module docstring); [] = it holds."""
+def violations(o: Outcome, fuzzed: Path, produced: list[Path], marked: bool = False) -> list[str]:
+    """What in this run breaks the contract (module docstring); [] = it holds. ``marked``: the
+    outputs a failed run left say that it failed (summary.json "completed": false)."""
     if o.hung:
         return [f"hang (> {o.wall_s:.1f} s)"]
     bad = []
@@ -692,7 +710,7 @@ def violations(o: Outcome, fuzzed: Path, produced: list[Path]) -> list[str]:
         elif fuzzed.name not in errs[0]:
             bad.append("the error line does not name the file")
         left = [str(p.name) for p in produced if p.exists()]
-        if left:
+        if left and not marked:
             bad.append(f"failed run left {left}")
     elif o.rc == 0:
         if errs:
@@ -715,6 +733,7 @@ class Tally:
     exit2: int = 0
     slowest_s: float = 0.0
     wall_s: float = 0.0
+    cpu_s: float = 0.0                             # process CPU time of the whole loop (this process)
     by_op: dict = field(default_factory=dict)
     failures: list = field(default_factory=list)   # (op, entry, [violations], last stderr lines, saved file)
     _seen: set = field(default_factory=set, repr=False)
@@ -740,14 +759,25 @@ def fuzz_reader(reader: Reader, seeds: Seeds, work: Path, examples: int, *, time
     tally = Tally(reader.name)
     weights = [w for w, _ in reader.entries]
     entry_ids = [i for i, w in enumerate(weights) for _ in range(w)]
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     counter = [0]
+    failed: set = set()
 
     @settings(max_examples=examples, deadline=None, database=None, suppress_health_check=list(HealthCheck),
-              derandomize=hypothesis_seed is not None, print_blob=False)
+              derandomize=False, print_blob=False)
     @given(mut=mutated_bytes(seed_bytes, reader.kind), which=st.sampled_from(entry_ids))
     def prop(mut, which):
         op, data = mut
+        digest = hashlib.sha1(data).hexdigest()
+        if digest in tally._seen and digest not in failed:  # a repeat: not run, not counted (another is drawn);
+            reject()                                          # a failing input is run again (shrinking replays it)
+        if digest in tally._seen:
+            return _check(op, data, which, digest)
+        tally._seen.add(digest)
+        tally.distinct += 1
+        _check(op, data, which, digest)
+
+    def _check(op, data, which, digest):
         counter[0] += 1
         entry = reader.entries[which][1]
         run_dir = work / f"{reader.name}-{counter[0]}"
@@ -758,18 +788,14 @@ def fuzz_reader(reader: Reader, seeds: Seeds, work: Path, examples: int, *, time
             fuzzed.write_bytes(data)
             argv = entry.argv(fuzzed, seeds, run_dir)
             as_sub = counter[0] <= subprocess_examples
-            o = (run_subprocess if as_sub else run_inprocess)(entry.program, argv, timeout_s)
+            o = run_subprocess(entry.program, argv, 3 * timeout_s) if as_sub else run_inprocess(entry.program, argv, timeout_s)
             tally.runs += 1
             tally.subprocess_runs += as_sub
-            h = hashlib.sha1(data).hexdigest()
-            if h not in tally._seen:
-                tally._seen.add(h)
-                tally.distinct += 1
             tally.by_op[op] = tally.by_op.get(op, 0) + 1
             tally.exit0 += o.rc == 0
             tally.exit2 += o.rc == 2
             tally.slowest_s = max(tally.slowest_s, o.wall_s)
-            bad = violations(o, fuzzed, entry.produces(run_dir))
+            bad = violations(o, fuzzed, entry.produces(run_dir), entry.marked(run_dir))
             if bad:
                 saved = None
                 if keep_failures is not None:
@@ -777,6 +803,7 @@ def fuzz_reader(reader: Reader, seeds: Seeds, work: Path, examples: int, *, time
                     saved = keep_failures / f"{reader.name}-{len(tally.failures)}-{reader.filename}"
                     saved.write_bytes(data)
                     saved = str(saved)
+                failed.add(digest)
                 tally.failures.append((op, f"{entry.program} {' '.join(argv[:2])}", bad, o.stderr, saved))
                 if raise_on_failure:
                     raise AssertionError(f"{reader.name} ({op}, {entry.program} {' '.join(argv)}): {bad}\n"
@@ -790,4 +817,10 @@ def fuzz_reader(reader: Reader, seeds: Seeds, work: Path, examples: int, *, time
         prop = hseed(hypothesis_seed)(prop)
     prop()
     tally.wall_s = time.perf_counter() - t_start
+    tally.cpu_s = time.process_time() - c_start
     return tally
+
+
+def fuzz_worker(reader_name: str, seeds_root: str, work: str, examples: int, kwargs: dict) -> Tally:
+    """fuzz_reader in a worker process (tests/test_fuzz_inputs.py runs two at once)."""
+    return fuzz_reader(READERS_BY_NAME[reader_name], Seeds.load(Path(seeds_root)), Path(work), examples, **kwargs)
