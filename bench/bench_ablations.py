@@ -1,7 +1,7 @@
 """The paper's ablation tables (motion model, fusion, matching, cumulative) re-measured on the UAV
 benchmark suite and the real TUD pair, plus full DMTrack against every peer of bench_trackers.py.
 
-    python bench/make_suite.py --no-video      # once, if bench/out/suite/ is missing
+    python bench/make_suite.py --legacy --no-video   # once, if bench/out/suite/ is missing
     python bench/bench_ablations.py            # everything (~5 min on 2 shared cores)
     python bench/bench_ablations.py --no-peers --inputs tud
     python bench/bench_ablations.py --json bench/out/ablations/results.json
@@ -139,7 +139,7 @@ def load_suite(notes: list[str], suite: Path = SUITE) -> list[Seq]:
 
     seqs = []
     if not suite.is_dir():
-        notes.append(f"{suite} missing: run python bench/make_suite.py --no-video")
+        notes.append(f"{suite} missing: run python bench/make_suite.py --legacy --no-video")
         return seqs
     for d in sorted(p for p in suite.iterdir() if p.is_dir()):
         need = [d / "det.txt", d / "gt" / "gt.txt", d / "meta.json", d / "frames.csv", d / "flight.tlog",

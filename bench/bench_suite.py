@@ -127,10 +127,10 @@ def tables(trackers: list[str], suite: list[SuiteSeq], scores: dict, cpu: dict) 
     for t in trackers:
         lines.append(f"| {LABEL.get(t, t)} | " + " | ".join(f"{scores[t]['preset:' + p]['HOTA']:.1f}" for p in presets) + " |")
     lines += ["", "HOTA / IDF1 per sequence:", "",
-              "| sequence | objects/frame | " + " | ".join(trackers) + " |", "| --- | ---: | " + " | ".join("---:" for _ in trackers) + " |"]
+              "| sequence | det/frame | " + " | ".join(trackers) + " |", "| --- | ---: | " + " | ".join("---:" for _ in trackers) + " |"]
     for s in suite:
         n = s.seq.name
-        lines.append(f"| {n} | {s.seq.dets_per_frame:.0f} det | " + " | ".join(
+        lines.append(f"| {n} | {s.seq.dets_per_frame:.0f} | " + " | ".join(
             f"{scores[t][n]['HOTA']:.1f} / {scores[t][n]['IDF1']:.1f}" for t in trackers) + " |")
     return "\n".join(lines)
 

@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             s = meta["counts"]
         else:
             s = generate(cfg, root).stats
-        summary[name] = {"preset": cfg.preset, "seed": cfg.seed, "detector": cfg.detector.model, "fps": cfg.fps,
+        summary[name] = {"preset": cfg.preset, "seed": cfg.seed, "detector_model": cfg.detector.model, "fps": cfg.fps,
                          "frames": cfg.frames, "video": cfg.video, "width": cfg.width, "height": cfg.height, **s}
         print(f"{name:40s} {realism(s, cfg.frames)}"
               + (f"  render+encode {s['render_encode_fps']:.0f} fps" if "render_encode_fps" in s else ""), flush=True)
