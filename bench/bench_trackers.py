@@ -163,11 +163,11 @@ def warm_up(name: str, seq: Sequence, frames: int = 20) -> None:
             adapter.update(seq.dets.get(f, _EMPTY))
 
 
-def run_once(name: str, seq: Sequence) -> tuple[float, float, np.ndarray]:
+def run_once(name: str, seq: Sequence, **options) -> tuple[float, float, np.ndarray]:
     """One run of a fresh tracker over the sequence: tracker-only wall ms/frame (perf_counter),
     CPU ms/frame (process_time: all threads of this process, blind to time spent descheduled)
-    and the result rows (R, 6) [frame, id, x1, y1, x2, y2]."""
-    adapter = peers.make_tracker(name, seq.frame_rate, (seq.width, seq.height))
+    and the result rows (R, 6) [frame, id, x1, y1, x2, y2]. options go to peers.make_tracker."""
+    adapter = peers.make_tracker(name, seq.frame_rate, (seq.width, seq.height), **options)
     inputs = [adapter.prepare(seq.dets.get(f, _EMPTY)) for f in range(1, seq.frames + 1)]
     frame, step = adapter.frame, adapter.step
     outputs = []
@@ -293,7 +293,7 @@ def score(pairs: dict[str, tuple[Path, Path, int]], evaluate_mot) -> dict[str, d
             os.symlink(Path(res).resolve(), tmp / "res" / f"{seq}.txt")
         result = evaluate_mot(tmp / "gt", tmp / "res")
     pick = lambda sc: {"HOTA": float(sc["HOTA"]), "MOTA": float(sc["MOTA"]), "IDF1": float(sc["IDF1"]),
-                       "IDSW": int(sc["IDSW"])}
+                       "IDSW": int(sc["IDSW"]), "DetA": float(sc["DetA"]), "AssA": float(sc["AssA"])}
     out = {seq: pick(sc) for seq, sc in result.sequences.items()}
     out["COMBINED"] = pick(result.combined)
     return out

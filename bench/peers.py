@@ -67,10 +67,13 @@ def _check_dets(dets: np.ndarray) -> np.ndarray:
 
 # --- dmtrack --------------------------------------------------------------------------------------
 
-def _make_dmtrack(frame_rate: float, image_size: tuple[int, int]) -> Adapter:
+def _make_dmtrack(frame_rate: float, image_size: tuple[int, int], config=None, motion_model=None) -> Adapter:
+    """config: a TrackerConfig (its frame rate is replaced by ``frame_rate``); None: the default.
+    motion_model: a shared, already built motion model (saves loading weights per sequence)."""
     from dmtrack import Detections, Tracker, TrackerConfig
 
-    tracker = Tracker(TrackerConfig(frame_rate=float(frame_rate)))
+    config = (config or TrackerConfig()).replace(frame_rate=float(frame_rate))
+    tracker = Tracker(config, motion_model=motion_model)
 
     def prepare(dets: np.ndarray) -> Any:
         return Detections.from_array(_check_dets(dets))
@@ -132,12 +135,13 @@ def _make_boxmot(name: str, frame_rate: float, image_size: tuple[int, int]) -> A
 
 # --- Roboflow trackers ----------------------------------------------------------------------------
 
-def _make_roboflow(name: str, frame_rate: float, image_size: tuple[int, int]) -> Adapter:
+def _make_roboflow(name: str, frame_rate: float, image_size: tuple[int, int], **options: Any) -> Adapter:
+    """options: keyword arguments for the tracker's constructor beyond the frame rate (ablations)."""
     import supervision as sv
     from trackers import ByteTrackTracker, OCSORTTracker, SORTTracker
 
     cls = {"rf-bytetrack": ByteTrackTracker, "rf-ocsort": OCSORTTracker, "rf-sort": SORTTracker}[name]
-    tracker = cls(frame_rate=float(frame_rate))
+    tracker = cls(frame_rate=float(frame_rate), **options)
 
     def prepare(dets: np.ndarray) -> Any:
         dets = _check_dets(dets)
@@ -165,17 +169,19 @@ def _make_roboflow(name: str, frame_rate: float, image_size: tuple[int, int]) ->
     return Adapter(name, tracker, prepare, step, postprocess)
 
 
-def make_tracker(name: str, frame_rate: float, image_size: tuple[int, int] = (1280, 720)) -> Adapter:
+def make_tracker(name: str, frame_rate: float, image_size: tuple[int, int] = (1280, 720), **options: Any) -> Adapter:
     """Build the named tracker with its default parameters at ``frame_rate``.
 
     image_size  (width, height) of the video, used only for the blank frame handed to boxmot.
+    options     for ablations only: dmtrack takes ``config`` / ``motion_model``, the Roboflow
+                trackers constructor keywords; the published defaults are what the tables use.
     """
     if name == "dmtrack":
-        return _make_dmtrack(frame_rate, image_size)
+        return _make_dmtrack(frame_rate, image_size, **options)
     if name.startswith("boxmot-") and name in TRACKERS:
         return _make_boxmot(name, frame_rate, image_size)
     if name.startswith("rf-") and name in TRACKERS:
-        return _make_roboflow(name, frame_rate, image_size)
+        return _make_roboflow(name, frame_rate, image_size, **options)
     raise ValueError(f"unknown tracker {name!r}; valid names: {', '.join(TRACKERS)}")
 
 

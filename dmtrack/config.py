@@ -31,9 +31,26 @@ class TrackerConfig:
       match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
                         low scores are often false positives)
       match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3)
+    Stages (which tracks each stage may take):
+      unconfirmed_stage "after": newborn tracks get the high detections left after the confirmed
+                        tracks took theirs (ByteTrack); "first": they compete with the confirmed
+                        tracks in the first stage (Roboflow trackers), so a newborn is not robbed
+                        of its own detection by a coasting track, at the price of a newborn
+                        false positive sometimes taking a confirmed track's detection
+      second_stage      "tracked": low-score detections continue only tracks matched in the
+                        previous frame (ByteTrack); "all": lost and newborn tracks too (Roboflow
+                        trackers): recovers objects after a miss whose detection comes back weak,
+                        at the price of more continuations by clutter
+      confirm_first_frame  tracks born in the first frame are confirmed at once (ByteTrack); off,
+                        every track needs a second matched frame (Roboflow trackers)
     Scoring (see dmtrack.association):
       assoc             "uam" (0.7 IoU + 0.2 TrendSim + 0.1 Penalty), "iou", or "sigma" (Penalty only)
       w_iou, w_trend, w_penalty  the uam weights
+    Output:
+      report            "posterior": a matched track's box is the Kalman posterior (smoothed,
+                        lags a turning object by the filter's gain); "detection": the matched
+                        detection's own box (Roboflow trackers; exact where the detector is
+                        exact, jitters with it). Coasting tracks report the prediction either way.
     Lifecycle:
       track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30
       frame_rate        video frame rate (frames per second)
@@ -48,8 +65,10 @@ class TrackerConfig:
       fusion            "none" | "average" | "gate"
       weights           path to learned weights (None: the shipped ones)
       history_length    T, states kept per track for the learned model
-    Kalman noise (ByteTrack's, relative to box height):
-      std_weight_position, std_weight_velocity
+    Kalman noise (dmtrack.kalman):
+      kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
+                        std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
+                        (Roboflow trackers' values), which trusts small boxes as much as big ones
     """
 
     high_score: float = 0.5
@@ -73,6 +92,11 @@ class TrackerConfig:
     history_length: int = 8
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
+    kalman_noise: str = "height"
+    unconfirmed_stage: str = "after"
+    second_stage: str = "tracked"
+    confirm_first_frame: bool = True
+    report: str = "posterior"
 
     def __post_init__(self) -> None:
         _validate(self, source="TrackerConfig")
@@ -90,6 +114,10 @@ _CHOICES = {
     "assoc": ("iou", "sigma", "uam"),
     "motion": ("kalman", "lstm", "mamba", "deform"),
     "fusion": ("none", "average", "gate"),
+    "kalman_noise": ("height", "pixel"),
+    "unconfirmed_stage": ("after", "first"),
+    "second_stage": ("tracked", "all"),
+    "report": ("posterior", "detection"),
 }
 _UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
                   "match_iou_new", "duplicate_iou")

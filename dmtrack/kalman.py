@@ -12,6 +12,17 @@ pixels is relative to the object's size:
 
     Q = diag(σp h, σp h, 1e-2, σp h, σv h, σv h, 1e-5, σv h)²     σp = 1/20, σv = 1/160
     R = diag(σp h, σp h, 1e-1, σp h)²
+    P₀ = diag(2σp h, 2σp h, 1e-2, 2σp h, 10σv h, 10σv h, 1e-5, 10σv h)²   (at birth, zero velocity)
+
+`scale="pixel"` uses fixed pixel standard deviations instead, Roboflow trackers' ByteTrack values
+(trackers 2.6.1 ByteTrackTracklet._configure_noise: Q = 0.01 I, R = 0.1 I, P₀ = I on its xyxy
+state) carried over to the cx, cy, h rows (the a rows keep their floors):
+
+    Q = diag(0.1, 0.1, 1e-2, 0.1, 0.1, 0.1, 1e-5, 0.1)²   R = diag(√0.1, √0.1, 1e-1, √0.1)²   P₀ = diag(1, ..)²
+
+Height-relative noise lets a big box move more than a small one; pixel noise trusts a 10 px and
+a 200 px box alike (R ≪ 1 px²: the posterior stays on the detection; Q small: the velocity is a
+long average, steady for small objects whose jitter is large relative to their size).
 
 Every method is stateless and works on all N tracks at once: mean (N, 8), cov (N, 8, 8).
 
@@ -33,10 +44,23 @@ _R_FLOOR = np.array([0.0, 0.0, 1e-1, 0.0])
 
 @dataclass(frozen=True)
 class KalmanNoise:
-    """ByteTrack's height-relative noise weights (σp for position, σv for velocity)."""
+    """ByteTrack's height-relative noise weights (σp for position, σv for velocity), or, with
+    scale="pixel", the fixed pixel noise of Roboflow trackers (module docstring)."""
 
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
+    scale: str = "height"
+
+    def __post_init__(self) -> None:
+        if self.scale not in NOISE_SCALES:
+            raise ValueError(f"KalmanNoise.scale must be one of {', '.join(NOISE_SCALES)}, got {self.scale!r}")
+
+
+NOISE_SCALES = ("height", "pixel")
+# fixed pixel standard deviations of scale="pixel", per state dimension [cx, cy, a, h, vx, vy, va, vh]
+_Q_PIXEL = np.array([0.1, 0.1, 1e-2, 0.1, 0.1, 0.1, 1e-5, 0.1])
+_R_PIXEL = np.array([0.1**0.5, 0.1**0.5, 1e-1, 0.1**0.5])
+_P0_PIXEL = np.array([1.0, 1.0, 1e-2, 1.0, 1.0, 1.0, 1e-5, 1.0])
 
 
 class KalmanFilter:
@@ -58,10 +82,14 @@ class KalmanFilter:
         return np.array([pos * p, pos * p, 0.0, pos * p, vel * v, vel * v, 0.0, vel * v])
 
     def process_noise(self, mean: np.ndarray) -> np.ndarray:
+        if self.noise.scale == "pixel":
+            return _diag(np.broadcast_to(_Q_PIXEL**2, (len(mean), DIM_X)))
         std = mean[:, 3:4] * self._weights(1.0, 1.0) + _Q_FLOOR  # (N, 8)
         return _diag(std**2)
 
     def measurement_noise(self, mean: np.ndarray) -> np.ndarray:
+        if self.noise.scale == "pixel":
+            return _diag(np.broadcast_to(_R_PIXEL**2, (len(mean), DIM_Z)))
         std = mean[:, 3:4] * self._weights(1.0, 1.0)[:DIM_Z] + _R_FLOOR  # (N, 4)
         return _diag(std**2)
 
@@ -70,7 +98,10 @@ class KalmanFilter:
         """New tracks from measurements z (N, 4): zero velocity, wide velocity uncertainty."""
         z = _check(z, DIM_Z, "measurement")
         mean = np.concatenate([z, np.zeros_like(z)], axis=1)
-        std = z[:, 3:4] * self._weights(2.0, 10.0) + _Q_FLOOR  # (N, 8)
+        if self.noise.scale == "pixel":
+            std = np.broadcast_to(_P0_PIXEL, (len(z), DIM_X))
+        else:
+            std = z[:, 3:4] * self._weights(2.0, 10.0) + _Q_FLOOR  # (N, 8)
         return mean, _diag(std**2)
 
     def predict(self, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -29,6 +29,7 @@ class _Tracks:
     mean (N, 8), cov (N, 8, 8)   Kalman posterior (after update) or prior (when unmatched)
     hist (N, T, 8), hist_len (N,) motion history, see dmtrack.motion.history
     sigma (N, 2)                 σ_cx, σ_cy of this frame's prediction (px)
+    det_box (N, 4)               xyxy of the last matched detection (reported with report="detection")
     ids, state, confirmed, score, cls, start_frame, last_frame   lifecycle bookkeeping
     """
 
@@ -37,6 +38,7 @@ class _Tracks:
     hist: np.ndarray
     hist_len: np.ndarray
     sigma: np.ndarray
+    det_box: np.ndarray
     ids: np.ndarray
     state: np.ndarray
     confirmed: np.ndarray
@@ -49,7 +51,7 @@ class _Tracks:
     def empty(cls, T: int) -> "_Tracks":
         return cls(
             np.zeros((0, 8)), np.zeros((0, 8, 8)), np.zeros((0, T, 8)), np.zeros(0, np.int64), np.zeros((0, 2)),
-            np.zeros(0, np.int64), np.zeros(0, np.int8), np.zeros(0, bool), np.zeros(0), np.zeros(0, np.int64),
+            np.zeros((0, 4)), np.zeros(0, np.int64), np.zeros(0, np.int8), np.zeros(0, bool), np.zeros(0), np.zeros(0, np.int64),
             np.zeros(0, np.int64), np.zeros(0, np.int64),
         )
 
@@ -77,7 +79,8 @@ class Tracker:
 
     def __init__(self, config: TrackerConfig | None = None, motion_model: MotionModel | None = None) -> None:
         self.config = config or TrackerConfig()
-        self.kf = KalmanFilter(KalmanNoise(self.config.std_weight_position, self.config.std_weight_velocity))
+        cfg = self.config
+        self.kf = KalmanFilter(KalmanNoise(cfg.std_weight_position, cfg.std_weight_velocity, cfg.kalman_noise))
         self.motion = motion_model or _default_motion(self.config)
         self.T = self.motion.history_length
         self.reset()
@@ -129,13 +132,18 @@ class Tracker:
 
         # 2. Score every track against every detection once; each stage below takes its block.
         self._scores(dets, prev_centre)
-        # 3. First stage: high-score detections against confirmed tracks (tracked and lost).
-        rest_tracks, rest_high = self._match(confirmed, high, cfg.match_iou, matched_det)
-        # 4. Second stage: low-score detections against the confirmed tracks still tracked.
-        still_tracked = rest_tracks[t.state[rest_tracks] == TrackState.TRACKED]
-        self._match(still_tracked, low, cfg.match_iou_low, matched_det)
+        # 3. First stage: high-score detections against confirmed tracks (tracked and lost), and
+        #    with unconfirmed_stage="first" the newborn ones too.
+        first = np.arange(n) if cfg.unconfirmed_stage == "first" else confirmed
+        rest_tracks, rest_high = self._match(first, high, cfg.match_iou, matched_det)
+        # 4. Second stage: low-score detections against the confirmed tracks still tracked
+        #    (second_stage="all": against every track left).
+        if cfg.second_stage == "tracked":
+            rest_tracks = rest_tracks[(t.state[rest_tracks] == TrackState.TRACKED) & t.confirmed[rest_tracks]]
+        self._match(rest_tracks, low, cfg.match_iou_low, matched_det)
         # 5. Unconfirmed (newborn) tracks against the remaining high-score detections.
-        _, rest_high = self._match(unconfirmed, rest_high, cfg.match_iou_new, matched_det)
+        if cfg.unconfirmed_stage == "after":
+            _, rest_high = self._match(unconfirmed, rest_high, cfg.match_iou_new, matched_det)
 
         # 6. Kalman update of the matched tracks; the rest keep their prediction.
         self._update_matched(matched_det, dets)
@@ -272,6 +280,7 @@ class Tracker:
         if len(hit):
             z = xyxy_to_state(dets.xyxy[matched_det[hit]])
             t.mean[hit], t.cov[hit] = self.kf.update(t.mean[hit], t.cov[hit], z)
+            t.det_box[hit] = dets.xyxy[matched_det[hit]]
             z_all[hit] = z
             t.score[hit] = dets.scores[matched_det[hit]]
             t.last_frame[hit] = self.frame_index
@@ -292,9 +301,9 @@ class Tracker:
         self._next_id += k
         born = _Tracks(
             mean=mean, cov=cov, hist=history.init_histories(first, self.T), hist_len=np.ones(k, np.int64),
-            sigma=sigma_of(cov)[:, :2], ids=ids, state=np.full(k, TrackState.TRACKED, np.int8),
+            sigma=sigma_of(cov)[:, :2], det_box=dets.xyxy[det_idx].copy(), ids=ids, state=np.full(k, TrackState.TRACKED, np.int8),
             # ByteTrack confirms tracks born in the very first frame immediately.
-            confirmed=np.full(k, self.frame_index == 1), score=dets.scores[det_idx].copy(),
+            confirmed=np.full(k, self.frame_index == 1 and self.config.confirm_first_frame), score=dets.scores[det_idx].copy(),
             cls=dets.classes[det_idx].copy(), start_frame=np.full(k, self.frame_index, np.int64),
             last_frame=np.full(k, self.frame_index, np.int64),
         )
@@ -334,7 +343,7 @@ class Tracker:
             rows = np.flatnonzero(t.confirmed & (t.last_frame == self.frame_index))
         else:
             rows = np.flatnonzero(t.state == state)
-        boxes = state_to_xyxy(t.mean[rows])
+        boxes = t.det_box[rows] if only_matched and self.config.report == "detection" else state_to_xyxy(t.mean[rows])
         vel, sigma = t.mean[rows, 4:6], t.sigma[rows]
         ids, scores, classes = t.ids[rows].tolist(), t.score[rows].tolist(), t.cls[rows].tolist()
         states = t.state[rows].tolist()

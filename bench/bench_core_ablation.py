@@ -1,0 +1,217 @@
+"""Why Roboflow's ByteTrackTracker beats the ByteTrack lifecycle here: an ablation on the tune split.
+
+    python bench/bench_core_ablation.py --make            # write the tune sequences when missing
+    python bench/bench_core_ablation.py                   # every configuration (~6 min on 2 shared cores)
+    python bench/bench_core_ablation.py --only base,rf-like,rf-bytetrack
+    python bench/bench_core_ablation.py --suite DIR --split test   # the final measurement (test seeds)
+
+Inputs: every folder of ``--suite`` (default bench/out/tune) with det.txt, gt/gt.txt and meta.json.
+Each folder's meta.json ``seed`` must lie in the ``--split``'s seed range (tune 1000–1999, test
+2000–2999; train 0–999 is refused), so that nothing is chosen on test by accident. ``--make``
+writes the tune recipe: each of PRESETS with seeds 1000, 1001, ... (two rounds), 300 frames, no
+video, with the generator's default detector model.
+
+Every configuration runs motion-only (no camera motion, no frame times: what the peers get) with
+the sequence's frame rate, is scored with dmtrack.eval.evaluate_mot (TrackEval HOTA / CLEAR /
+Identity) over all sequences combined, and printed as one markdown table: HOTA, DetA, AssA, MOTA,
+IDF1, IDSW, and the worst per-sequence HOTA difference to Roboflow's ByteTrack (rf-bytetrack).
+The dmtrack rows are TrackerConfig overrides (dmtrack.config documents each field); rows
+``rf-*`` / ``boxmot-*`` are the peers of bench/peers.py, ``rf-bytetrack xcycsr`` is Roboflow's
+tracker with its centre/scale/ratio Kalman state instead of its default xyxy one (the state-layout
+ablation, done in the tracker that has both).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(BENCH))
+
+import bench_trackers as bt  # noqa: E402
+
+TUNE_DIR = bt.OUT / "tune"
+SPLITS = {"train": (0, 999), "tune": (1000, 1999), "test": (2000, 2999)}
+PRESETS = ("hover", "nadir", "oblique", "orbit", "aggressive", "orbit_gimbal", "aggressive_gimbal")
+
+# ByteTrack lifecycle as the paper / ByteTrack publish it, Kalman motion and IoU scoring: the base.
+BASE = {"motion": "kalman", "fusion": "none", "assoc": "iou"}
+# Roboflow trackers 2.6.1 ByteTrackTracker() defaults, expressed in TrackerConfig fields.
+RF_LIKE = {**BASE, "match_iou": 0.1, "match_iou_low": 0.1, "match_iou_new": 0.1, "report": "detection",
+           "high_score": 0.6, "new_track_score": 0.7, "low_score": 0.0, "second_stage": "all",
+           "unconfirmed_stage": "first", "confirm_first_frame": False, "kalman_noise": "pixel",
+           "class_aware": False, "duplicate_iou": 1.0}
+
+# RF_LIKE with what its one-at-a-time reversals showed to win on tune: height-relative Kalman noise,
+# first-frame confirmation, class-aware matching and duplicate removal (neutral on one-class data).
+CAND = {**RF_LIKE, "kalman_noise": "height", "confirm_first_frame": True, "class_aware": True, "duplicate_iou": 0.85}
+
+# (label, tracker, options): tracker "dmtrack" takes TrackerConfig overrides (on its defaults),
+# the peers constructor keywords. Order = table order.
+CONFIGS: list[tuple[str, str, dict]] = [
+    ("rf-bytetrack", "rf-bytetrack", {}),
+    ("rf-bytetrack xcycsr", "rf-bytetrack", {"state_estimator_class": "XCYCSR"}),
+    ("boxmot-bytetrack", "boxmot-bytetrack", {}),
+    ("default (deform+gate+uam)", "dmtrack", {}),
+    ("base: kalman+iou, ByteTrack lifecycle", "dmtrack", BASE),
+    # one Roboflow difference at a time, on the base
+    ("base + gates 0.1", "dmtrack", {**BASE, "match_iou": 0.1, "match_iou_low": 0.1, "match_iou_new": 0.1}),
+    ("base + report detection", "dmtrack", {**BASE, "report": "detection"}),
+    ("base + scores 0.6/0.7/0.0", "dmtrack", {**BASE, "high_score": 0.6, "new_track_score": 0.7, "low_score": 0.0}),
+    ("base + second stage all", "dmtrack", {**BASE, "second_stage": "all"}),
+    ("base + unconfirmed first", "dmtrack", {**BASE, "unconfirmed_stage": "first"}),
+    ("base + no first-frame confirm", "dmtrack", {**BASE, "confirm_first_frame": False}),
+    ("base + pixel Kalman noise", "dmtrack", {**BASE, "kalman_noise": "pixel"}),
+    ("base + class-agnostic, no dedup", "dmtrack", {**BASE, "class_aware": False, "duplicate_iou": 1.0}),
+    ("base + track_buffer 60", "dmtrack", {**BASE, "track_buffer": 60}),
+    # all of them (Roboflow's ByteTrack in our code), then each one taken back
+    ("rf-like (all of the above)", "dmtrack", RF_LIKE),
+    ("rf-like, gates 0.3/0.5/0.3", "dmtrack", {**RF_LIKE, "match_iou": 0.3, "match_iou_low": 0.5, "match_iou_new": 0.3}),
+    ("rf-like, report posterior", "dmtrack", {**RF_LIKE, "report": "posterior"}),
+    ("rf-like, scores 0.5/0.6/0.1", "dmtrack", {**RF_LIKE, "high_score": 0.5, "new_track_score": 0.6, "low_score": 0.1}),
+    ("rf-like, second stage tracked", "dmtrack", {**RF_LIKE, "second_stage": "tracked"}),
+    ("rf-like, unconfirmed after", "dmtrack", {**RF_LIKE, "unconfirmed_stage": "after"}),
+    ("rf-like, first-frame confirm", "dmtrack", {**RF_LIKE, "confirm_first_frame": True}),
+    ("rf-like, height Kalman noise", "dmtrack", {**RF_LIKE, "kalman_noise": "height"}),
+    ("rf-like, class-aware + dedup", "dmtrack", {**RF_LIKE, "class_aware": True, "duplicate_iou": 0.85}),
+    ("rf-like, track_buffer 60", "dmtrack", {**RF_LIKE, "track_buffer": 60}),
+    # what won above, kept; then the scoring and the learned motion on top of it
+    ("cand", "dmtrack", CAND),
+    ("cand, report posterior", "dmtrack", {**CAND, "report": "posterior"}),
+    ("cand, high 0.5", "dmtrack", {**CAND, "high_score": 0.5}),
+    ("cand, new_track 0.6", "dmtrack", {**CAND, "new_track_score": 0.6}),
+    ("cand + uam 0.7/0.2/0.1", "dmtrack", {**CAND, "assoc": "uam"}),
+    ("cand + deform+gate", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate"}),
+    ("cand + deform+gate+uam", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate", "assoc": "uam"}),
+]
+
+
+def make_tune(out: Path, rounds: int = 2, frames: int = 300) -> None:
+    """Write PRESETS x rounds sequences with seeds 1000, 1001, ... into out (existing ones are kept)."""
+    from companion.sim import generate, get_preset
+
+    seed = SPLITS["tune"][0]
+    for _ in range(rounds):
+        for preset in PRESETS:
+            d = out / f"{preset}_{seed}"
+            if not (d / "meta.json").exists():
+                cfg = get_preset(preset, seed=seed, frames=frames, video=False,
+                                 command_line=f"bench/bench_core_ablation.py --make ({preset}, seed {seed})")
+                generate(cfg, d)
+            seed += 1
+
+
+def load(suite: Path, split: str) -> list[bt.Sequence]:
+    """The sequences of suite whose meta.json seed lies in split's range; any other seed is an error."""
+    lo, hi = SPLITS[split]
+    seqs = []
+    for d in sorted(p for p in suite.iterdir() if (p / "meta.json").exists()):
+        meta = json.loads((d / "meta.json").read_text())
+        seed = int(meta["seed"])
+        if not lo <= seed <= hi:
+            raise SystemExit(f"{d}: seed {seed} is not in the {split} split ({lo}-{hi}); refusing to score it")
+        s = bt.Sequence(d.name, d / "det.txt", d / "gt" / "gt.txt", float(meta.get("fps", 30.0)),
+                        int(meta["width"]), int(meta["height"]), int(meta["frames"]), 1, "suite")
+        s.dets = bt.read_mot_dets(s.det_path, s.frames)
+        seqs.append(s)
+    if not seqs:
+        raise SystemExit(f"{suite}: no sequences (run with --make for the tune split)")
+    return seqs
+
+
+def _options(tracker: str, options: dict, cache: dict) -> dict:
+    """Constructor options for bt.run_once: a TrackerConfig (and a shared motion model) for dmtrack."""
+    if tracker == "dmtrack":
+        from dmtrack import Tracker, TrackerConfig
+
+        cfg = TrackerConfig(**options)
+        key = (cfg.motion, cfg.fusion, cfg.weights, cfg.history_length)
+        if key not in cache:
+            cache[key] = Tracker(cfg).motion
+        return {"config": cfg, "motion_model": cache[key]}
+    if "state_estimator_class" in options:
+        from trackers.utils import state_representations as sr
+
+        return {**options, "state_estimator_class": getattr(sr, f"{options['state_estimator_class']}StateEstimator")}
+    return options
+
+
+def run_config(label: str, tracker: str, options: dict, seqs: list[bt.Sequence], evaluate_mot, cache: dict,
+               out: Path) -> dict:
+    ms = 0.0
+    frames = 0
+    pairs = {}
+    opts = _options(tracker, options, cache)
+    for s in seqs:
+        wall, _cpu, rows = bt.run_once(tracker, s, **opts)
+        ms += wall * s.frames
+        frames += s.frames
+        res = bt.write_mot_result(out / _slug(label) / f"{s.name}.txt", rows)
+        pairs[s.name] = (s.gt_path, res, s.frames)
+    scores = bt.score(pairs, evaluate_mot)
+    return {"label": label, "tracker": tracker, "options": options, "ms_per_frame": ms / frames, "scores": scores}
+
+
+def _slug(label: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in label).strip("_")
+
+
+def table(results: list[dict], seqs: list[bt.Sequence]) -> str:
+    ref = next((r for r in results if r["label"] == "rf-bytetrack"), None)
+    lines = ["| configuration | HOTA | DetA | AssA | MOTA | IDF1 | IDSW | worst ΔHOTA vs rf (seq) | ms/frame |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in results:
+        c = r["scores"]["COMBINED"]
+        worst = ""
+        if ref is not None and r is not ref:
+            d = {s.name: r["scores"][s.name]["HOTA"] - ref["scores"][s.name]["HOTA"] for s in seqs}
+            k = min(d, key=d.get)
+            worst = f"{d[k]:+.1f} ({k})"
+        lines.append(f"| {r['label']} | {c['HOTA']:.1f} | {c['DetA']:.1f} | {c['AssA']:.1f} | {c['MOTA']:.1f} | "
+                     f"{c['IDF1']:.1f} | {c['IDSW']} | {worst} | {r['ms_per_frame']:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--suite", type=Path, default=TUNE_DIR, help="folder of sequences (default bench/out/tune)")
+    p.add_argument("--split", choices=("tune", "test"), default="tune", help="the seed range the suite must be in")
+    p.add_argument("--make", action="store_true", help="write the tune sequences into --suite when missing")
+    p.add_argument("--only", default=None, help="comma-separated labels (prefix match) to run")
+    p.add_argument("--json", type=Path, default=None, help="write every score (per sequence too) here")
+    a = p.parse_args(argv)
+    if a.make:
+        if a.split != "tune":
+            p.error("--make writes tune sequences only")
+        make_tune(a.suite)
+    seqs = load(a.suite, a.split)
+    configs = CONFIGS
+    if a.only:
+        wanted = [w.strip() for w in a.only.split(",")]
+        configs = [c for c in CONFIGS if any(c[0].startswith(w) for w in wanted)]
+    _, evaluate_mot = bt.scorer()
+    print(f"# Core ablation on {a.suite} ({a.split} split): {len(seqs)} sequences, "
+          f"{sum(s.frames for s in seqs)} frames, {sum(len(d) for s in seqs for d in s.dets.values())} detections\n")
+    print(f"machine: {bt.machine()}\npeers: {bt.versions()}\n")
+    results, cache = [], {}
+    out = bt.OUT / "core_ablation" / a.split
+    for label, tracker, options in configs:
+        t0 = time.perf_counter()
+        results.append(run_config(label, tracker, options, seqs, evaluate_mot, cache, out))
+        c = results[-1]["scores"]["COMBINED"]
+        print(f"  {label:45s} HOTA {c['HOTA']:5.1f} IDF1 {c['IDF1']:5.1f}  ({time.perf_counter() - t0:.0f} s)",
+              file=sys.stderr)
+    print(table(results, seqs))
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(results, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
