@@ -7,9 +7,10 @@
 
 Inputs: every folder of ``--suite`` (default bench/out/tune) with det.txt, gt/gt.txt and meta.json.
 Each folder's meta.json ``seed`` must lie in the ``--split``'s seed range (tune 1000–1999, test
-2000–2999; train 0–999 is refused), so that nothing is chosen on test by accident. ``--make``
-writes the tune recipe: each of PRESETS with seeds 1000, 1001, ... (two rounds), 300 frames, no
-video, with the generator's default detector model.
+2000–2999, dmtrack.splits; train 0–999 is refused), so that nothing is chosen on test by accident.
+``--make`` writes RECIPE (every preset, both detector models, 15/30/60 fps) with seeds 1000, 1001,
+..., 300 frames, no video; ``--make --split test`` the same recipe with seeds 2000, 2001, ... (the
+final measurement only).
 
 Every configuration runs motion-only (no camera motion, no frame times: what the peers get) with
 the sequence's frame rate, is scored with dmtrack.eval.evaluate_mot (TrackEval HOTA / CLEAR /
@@ -35,9 +36,17 @@ sys.path.insert(0, str(BENCH))
 
 import bench_trackers as bt  # noqa: E402
 
-TUNE_DIR = bt.OUT / "tune"
-SPLITS = {"train": (0, 999), "tune": (1000, 1999), "test": (2000, 2999)}
-PRESETS = ("hover", "nadir", "oblique", "orbit", "aggressive", "orbit_gimbal", "aggressive_gimbal")
+SUITE_DIRS = {"tune": bt.OUT / "tune", "test": bt.OUT / "core_test"}
+from dmtrack.splits import SPLITS  # noqa: E402
+
+# (preset, detector model, fps): every preset of companion.sim, both detector models, 15 / 30 / 60 fps
+RECIPE = [
+    ("hover", "clean", 30), ("nadir", "clean", 30), ("orbit_gimbal", "clean", 30), ("aggressive", "clean", 30),
+    ("city_drift", "clean", 30), ("dense", "clean", 30), ("highway_fast", "clean", 30), ("jerky", "clean", 15),
+    ("oblique", "visdrone", 30), ("orbit", "visdrone", 30), ("aggressive_gimbal", "visdrone", 30),
+    ("city_drift", "visdrone", 60), ("dense", "visdrone", 30), ("highway_fast", "visdrone", 30),
+    ("jerky", "visdrone", 30),
+]
 
 # ByteTrack lifecycle as the paper / ByteTrack publish it, Kalman motion and IoU scoring: the base.
 BASE = {"motion": "kalman", "fusion": "none", "assoc": "iou"}
@@ -91,19 +100,19 @@ CONFIGS: list[tuple[str, str, dict]] = [
 ]
 
 
-def make_tune(out: Path, rounds: int = 2, frames: int = 300) -> None:
-    """Write PRESETS x rounds sequences with seeds 1000, 1001, ... into out (existing ones are kept)."""
+def make_tune(out: Path, frames: int = 300, split: str = "tune") -> None:
+    """Write RECIPE into out with seeds split_start, split_start + 1, ... (existing ones are kept)."""
     from companion.sim import generate, get_preset
 
-    seed = SPLITS["tune"][0]
-    for _ in range(rounds):
-        for preset in PRESETS:
-            d = out / f"{preset}_{seed}"
-            if not (d / "meta.json").exists():
-                cfg = get_preset(preset, seed=seed, frames=frames, video=False,
-                                 command_line=f"bench/bench_core_ablation.py --make ({preset}, seed {seed})")
-                generate(cfg, d)
-            seed += 1
+    seed = SPLITS[split][0]
+    for preset, detector, fps in RECIPE:
+        d = out / f"{preset}_{detector}_{fps}fps_{seed}"
+        if not (d / "meta.json").exists():
+            cfg = get_preset(preset, seed=seed, frames=frames, video=False, detector=detector, fps=float(fps),
+                             command_line=f"bench/bench_core_ablation.py --make ({preset}, {detector}, {fps} fps, "
+                                          f"seed {seed})")
+            generate(cfg, d)
+        seed += 1
 
 
 def load(suite: Path, split: str) -> list[bt.Sequence]:
@@ -179,16 +188,16 @@ def table(results: list[dict], seqs: list[bt.Sequence]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--suite", type=Path, default=TUNE_DIR, help="folder of sequences (default bench/out/tune)")
+    p.add_argument("--suite", type=Path, default=None,
+                   help="folder of sequences (default bench/out/tune, or bench/out/core_test with --split test)")
     p.add_argument("--split", choices=("tune", "test"), default="tune", help="the seed range the suite must be in")
     p.add_argument("--make", action="store_true", help="write the tune sequences into --suite when missing")
     p.add_argument("--only", default=None, help="comma-separated labels (prefix match) to run")
     p.add_argument("--json", type=Path, default=None, help="write every score (per sequence too) here")
     a = p.parse_args(argv)
+    a.suite = a.suite or SUITE_DIRS[a.split]
     if a.make:
-        if a.split != "tune":
-            p.error("--make writes tune sequences only")
-        make_tune(a.suite)
+        make_tune(a.suite, split=a.split)
     seqs = load(a.suite, a.split)
     configs = CONFIGS
     if a.only:

@@ -1,9 +1,11 @@
 """Camera motion from the images alone (``--cmc image``): corners + pyramidal LK + RANSAC.
 
-Per frame, at a reduced resolution ``s`` (``scale``, default 0.5):
+Per frame, at a reduced resolution ``s`` (``scale``, default 0.25; grey conversion after the
+first 2×2 halving, see ``_reduce``):
 
-1. corners in the previous frame: ``cv2.goodFeaturesToTrack`` (Shi–Tomasi), at most
-   ``max_corners``, spaced ``min_distance`` px apart;
+1. points in the previous frame: that frame's RANSAC inliers, tracked on, while at least
+   ``redetect_ratio × max_corners`` of them are left; else corners ``cv2.goodFeaturesToTrack``
+   (Shi–Tomasi), at most ``max_corners``, spaced ``min_distance`` px apart;
 2. track them into the current frame with pyramidal Lucas–Kanade (``cv2.calcOpticalFlowPyrLK``);
    keep points whose status is 1, optionally with a forward–backward check (``fb_max_px``);
 3. scale the matches back to full resolution (``x = x_s / s``) and, when a camera with lens
@@ -14,8 +16,9 @@ Accepted when ≥ ``min_inliers`` inliers and an inlier ratio ≥ ``min_inlier_r
 ``None`` (the caller then uses no compensation). Moving objects are the outliers RANSAC removes;
 the estimate assumes the background dominates the image.
 
-The previous frame's corners are cached, so a frame costs one corner detection, one LK pass and
-one RANSAC (≈ 20 ms at 1280×720, see bench/bench_cmc.py). ``push(frame)`` stores a frame without
+A frame costs two halvings, one LK pass, one RANSAC and now and then a corner detection: a few
+ms at 1280×720 on one thread, about a sixth of the previous 0.5-scale, 300-corner, every-frame
+detection settings (bench/bench_cmc.py --image-only, bench/RESULTS_core.md). ``push(frame)`` stores a frame without
 estimating (used by the ``auto`` source while telemetry is fresh) so that the first fallback
 frame already has a predecessor.
 """
@@ -35,7 +38,8 @@ __all__ = ["ImageMotionConfig", "ImageMotionEstimator", "ImageMotionResult"]
 class ImageMotionConfig:
     """Image CMC settings.
 
-    scale             float  processing resolution relative to the frame (0.5: 1280×720 → 640×360)
+    scale             float  processing resolution relative to the frame (0.25: 1280×720 → 320×180; LK
+                             is sub-pixel, so ≈ 0.1 processing px is ≈ 0.4 full-resolution px)
     max_corners       int    corners per frame (more: steadier H, slower)
     quality_level     float  Shi–Tomasi quality relative to the best corner
     min_distance      float  px at the processing scale between corners
@@ -46,19 +50,25 @@ class ImageMotionConfig:
     ransac_px         float  RANSAC reprojection threshold in full-resolution pixels
     min_inliers       int    fewer inliers → None
     min_inlier_ratio  float  inliers / tracked below this → None
+    redetect_ratio    float  the RANSAC inliers of this frame are the next frame's points (tracked on,
+                             not detected again) while at least redetect_ratio × max_corners remain;
+                             below that, corners are detected afresh. 0 detects every frame (slower:
+                             Shi–Tomasi is the largest cost); higher values re-detect more often,
+                             which keeps the points spread as the view moves
     """
 
-    scale: float = 0.5
-    max_corners: int = 300
+    scale: float = 0.25
+    max_corners: int = 100
     quality_level: float = 0.01
-    min_distance: float = 8.0
+    min_distance: float = 5.0
     block_size: int = 3
-    lk_win: int = 21
+    lk_win: int = 9
     lk_levels: int = 3
     fb_max_px: float = 0.0
     ransac_px: float = 3.0
     min_inliers: int = 20
     min_inlier_ratio: float = 0.25
+    redetect_ratio: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.scale <= 1:
@@ -71,6 +81,8 @@ class ImageMotionConfig:
         for name in ("quality_level", "min_inlier_ratio"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"ImageMotionConfig.{name} must be in (0, 1], got {getattr(self, name)!r}")
+        if not 0 <= self.redetect_ratio <= 1:
+            raise ValueError(f"ImageMotionConfig.redetect_ratio must be in [0, 1], got {self.redetect_ratio!r}")
         for name in ("min_distance", "fb_max_px", "ransac_px"):
             if getattr(self, name) < 0:
                 raise ValueError(f"ImageMotionConfig.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -135,8 +147,8 @@ class ImageMotionEstimator:
 
     # -- frames ---------------------------------------------------------------------------------------
     def _check(self, frame) -> np.ndarray | None:
-        """A 2-D uint8 frame, or None (logged) when the frame is empty/corrupt."""
-        cv2 = self._cv2
+        """A uint8 frame, grey (H, W) or colour (H, W, 3|4) BGR(A), or None (logged) when the frame is
+        empty/corrupt. Colour is converted to grey in _reduce, after the first halving (cheaper)."""
         if frame is None:
             return self._bad("no frame (None)")
         f = np.asarray(frame)
@@ -145,9 +157,7 @@ class ImageMotionEstimator:
         if f.ndim == 3:
             if f.shape[2] == 1:
                 f = f[:, :, 0]
-            elif f.shape[2] in (3, 4):
-                f = cv2.cvtColor(f, cv2.COLOR_BGR2GRAY if f.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
-            else:
+            elif f.shape[2] not in (3, 4):
                 return self._bad(f"frame has {f.shape[2]} channels (expected 1, 3 or 4)")
         if f.dtype != np.uint8:
             if not np.all(np.isfinite(f)):
@@ -164,12 +174,24 @@ class ImageMotionEstimator:
         self.last = ImageMotionResult(None, reason="bad_frame")
         return None
 
-    def _reduce(self, gray: np.ndarray) -> np.ndarray:
-        s = self.config.scale
-        if s == 1.0:
-            return np.ascontiguousarray(gray)
-        h, w = gray.shape
-        return self._cv2.resize(gray, (max(8, int(round(w * s))), max(8, int(round(h * s)))), interpolation=self._cv2.INTER_AREA)
+    def _reduce(self, frame: np.ndarray) -> np.ndarray:
+        """Grey frame at the processing scale: halvings by a 2×2 mean (INTER_LINEAR at exactly half
+        size averages each 2×2 block: a box filter, so no aliasing, at a fraction of INTER_AREA's
+        cost) while the target is at most half the current size, then one INTER_AREA resize for the
+        rest; a colour frame turns grey after the first halving (a quarter of the pixels)."""
+        cv2 = self._cv2
+        h, w = frame.shape[:2]
+        size = (max(8, int(round(w * self.config.scale))), max(8, int(round(h * self.config.scale))))
+        f = frame
+        while f.shape[1] >= 2 * size[0] and f.shape[0] >= 2 * size[1]:
+            f = cv2.resize(f, (f.shape[1] // 2, f.shape[0] // 2), interpolation=cv2.INTER_LINEAR)
+            if f.ndim == 3:
+                f = cv2.cvtColor(f, cv2.COLOR_BGR2GRAY if f.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+        if f.ndim == 3:
+            f = cv2.cvtColor(f, cv2.COLOR_BGR2GRAY if f.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+        if (f.shape[1], f.shape[0]) != size:
+            f = cv2.resize(f, size, interpolation=cv2.INTER_AREA)
+        return np.ascontiguousarray(f)
 
     def _corners(self, small: np.ndarray) -> np.ndarray | None:
         c = self.config
@@ -182,7 +204,7 @@ class ImageMotionEstimator:
         f = self._check(gray_frame)
         if f is None:
             return
-        self._prev_raw, self._prev_small, self._prev_pts, self._prev_shape = f, None, None, f.shape
+        self._prev_raw, self._prev_small, self._prev_pts, self._prev_shape = f, None, None, f.shape[:2]
 
     # -- estimate -------------------------------------------------------------------------------------
     def update(self, gray_frame) -> np.ndarray | None:
@@ -192,7 +214,7 @@ class ImageMotionEstimator:
         f = self._check(gray_frame)
         if f is None:
             return None
-        if self._prev_shape is not None and self._prev_shape != f.shape:
+        if self._prev_shape is not None and self._prev_shape != f.shape[:2]:
             log.warning("image CMC: frame size changed %s -> %s; restarting", self._prev_shape, f.shape)
             self.reset()
         small = self._reduce(f)
@@ -201,9 +223,10 @@ class ImageMotionEstimator:
         prev_small, prev_pts = self._prev_small, self._prev_pts
         if prev_small is not None and prev_pts is None:
             prev_pts = self._corners(prev_small)
-        # this frame becomes the predecessor (its corners computed once, reused next frame)
-        self._prev_small, self._prev_raw, self._prev_shape = small, None, f.shape
-        self._prev_pts = self._corners(small)
+        # this frame becomes the predecessor; its points are detected once it is the predecessor
+        # (below), or are this frame's inliers carried on (redetect_ratio)
+        self._prev_small, self._prev_raw, self._prev_shape = small, None, f.shape[:2]
+        self._prev_pts = None
         if prev_small is None:
             self.counts["first"] += 1
             self.last = ImageMotionResult(None, reason="first")
@@ -236,6 +259,8 @@ class ImageMotionEstimator:
         if n_in < c.min_inliers or n_in / n_tracked < c.min_inlier_ratio:
             return self._reject(n_corners, n_tracked, n_in, f"{n_in}/{n_tracked} inliers")
         H = H / H[2, 2]
+        if n_in >= c.redetect_ratio * c.max_corners and c.redetect_ratio > 0:
+            self._prev_pts = nxt.reshape(-1, 1, 2)[ok][inl]          # tracked on into the next frame
         q = np.concatenate([p0[inl], np.ones((n_in, 1))], axis=1) @ H.T
         res = q[:, :2] / q[:, 2:3] - p1[inl]                          # (n_in, 2) px
         rms = float(np.sqrt(np.mean(np.sum(res * res, axis=1))))
