@@ -95,8 +95,14 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("cand, high 0.5", "dmtrack", {**CAND, "high_score": 0.5}),
     ("cand, new_track 0.6", "dmtrack", {**CAND, "new_track_score": 0.6}),
     ("cand + uam 0.7/0.2/0.1", "dmtrack", {**CAND, "assoc": "uam"}),
+    ("cand + uam innovation κ 0.25", "dmtrack", {**CAND, "assoc": "uam", "uam_sigma": "innovation", "uam_speed_gain": 0.25}),
+    ("cand + uam innovation κ 0.5", "dmtrack", {**CAND, "assoc": "uam", "uam_sigma": "innovation", "uam_speed_gain": 0.5}),
+    ("cand + uam innovation κ 1", "dmtrack", {**CAND, "assoc": "uam", "uam_sigma": "innovation", "uam_speed_gain": 1.0}),
+    ("cand + uam innovation κ 0.5, 0.8/0.1/0.1", "dmtrack", {**CAND, "assoc": "uam", "uam_sigma": "innovation",
+                                                             "w_iou": 0.8, "w_trend": 0.1, "w_penalty": 0.1}),
     ("cand + deform+gate", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate"}),
-    ("cand + deform+gate+uam", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate", "assoc": "uam"}),
+    ("cand + deform+gate+uam innovation", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate", "assoc": "uam",
+                                                      "uam_sigma": "innovation"}),
 ]
 
 

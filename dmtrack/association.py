@@ -19,6 +19,17 @@ For N predicted tracks and M detections every function returns an (N, M) matrix.
 Pairs with IoU below the stage's threshold are never matched; the rest are assigned by maximising
 the total score (Hungarian, scipy.optimize.linear_sum_assignment).
 
+σ̄ for fast apparent motion (TrackerConfig.uam_sigma = "innovation"): the paper's σ̄ is the
+prediction's own spread. Where the detection can land is wider: the detector's noise adds (the
+Kalman innovation S = H P Hᵀ + R), and a constant-velocity prediction is off by a share κ of the
+per-frame displacement when the object or the camera accelerates (turns, yaw steps), so
+
+    σ_k² = σ_pred,k² + σ_R,k² + (κ · v_k)²        k ∈ {x, y},  v = x̂_t − x̂_{t−1} (px/frame)
+
+(`innovation_sigma`). At 20 px/frame and κ = 0.5 the true detection of a turning track is then
+within ~1 σ̄ instead of ~10, so the Penalty separates it from a neighbour again, and TrendSim's
+fade-out (which ignores displacements below σ̄) stays out of the way of fast tracks.
+
 Ablation modes (`assoc`): "iou" scores by IoU only, "sigma" by the Penalty only, "uam" the full
 score; the IoU gate applies in every mode.
 """
@@ -37,6 +48,12 @@ def trend_similarity(prev_centre: np.ndarray, pred_centre: np.ndarray, det_centr
     """prev_centre, pred_centre (N, 2); det_centre (M, 2); sigma_bar (N,) px -> cosines (N, M) in [−1, 1]."""
     trend, _ = _trend_and_distance(prev_centre, pred_centre, det_centre, np.broadcast_to(sigma_bar, (len(pred_centre),)))
     return trend
+
+
+def innovation_sigma(sigma_pred: np.ndarray, sigma_meas: np.ndarray, velocity: np.ndarray, gain: float) -> np.ndarray:
+    """σ per centre axis for fast apparent motion (module docstring): sigma_pred, sigma_meas,
+    velocity (N, 2) px, px, px/frame; gain κ >= 0 -> (N, 2) px."""
+    return np.sqrt(sigma_pred**2 + sigma_meas**2 + (gain * velocity) ** 2)
 
 
 def gaussian_penalty(pred_centre: np.ndarray, sigma_centre: np.ndarray, det_centre: np.ndarray) -> np.ndarray:

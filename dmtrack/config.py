@@ -46,6 +46,15 @@ class TrackerConfig:
     Scoring (see dmtrack.association):
       assoc             "uam" (0.7 IoU + 0.2 TrendSim + 0.1 Penalty), "iou", or "sigma" (Penalty only)
       w_iou, w_trend, w_penalty  the uam weights
+      uam_sigma         the σ̄ of TrendSim's fade-out and of the Penalty: "prediction" (the paper:
+                        the predicted centre's σ), or "innovation": σ̄² = σ_pred² + σ_R² + (κ·|v|)²,
+                        the spread of where the detection can really be: the prediction's own
+                        uncertainty, the detector's (R), and a constant-velocity error that grows
+                        with the pixel speed |v| (fast apparent motion: a yawing camera, fast
+                        traffic). With "prediction", a fast track's true detection lies many σ away
+                        and its Penalty is ~0, like a wrong one's: the term only rewards slow tracks
+      uam_speed_gain    κ above: the share of the per-frame pixel velocity that the next frame's
+                        position may differ by (0 drops the term)
     Output:
       report            "posterior": a matched track's box is the Kalman posterior (smoothed,
                         lags a turning object by the filter's gain); "detection": the matched
@@ -81,6 +90,8 @@ class TrackerConfig:
     w_iou: float = 0.7
     w_trend: float = 0.2
     w_penalty: float = 0.1
+    uam_sigma: str = "prediction"
+    uam_speed_gain: float = 0.5
     track_buffer: int = 30
     frame_rate: float = 30.0
     class_aware: bool = True
@@ -118,6 +129,7 @@ _CHOICES = {
     "unconfirmed_stage": ("after", "first"),
     "second_stage": ("tracked", "all"),
     "report": ("posterior", "detection"),
+    "uam_sigma": ("prediction", "innovation"),
 }
 _UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
                   "match_iou_new", "duplicate_iou")
@@ -141,6 +153,8 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
             raise ConfigError(f"{source}: field '{name}' must be one of {', '.join(valid)}; got {getattr(cfg, name)!r}")
     if cfg.low_score > cfg.high_score:
         raise ConfigError(f"{source}: low_score ({cfg.low_score}) must not exceed high_score ({cfg.high_score})")
+    if cfg.uam_speed_gain < 0:
+        raise ConfigError(f"{source}: field 'uam_speed_gain' must be >= 0, got {cfg.uam_speed_gain}")
     if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2 or cfg.max_detections < 1:
         raise ConfigError(f"{source}: frame_rate > 0, track_buffer >= 1, history_length >= 2 and "
                           "max_detections >= 1 are required")

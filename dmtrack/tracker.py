@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dmtrack.association import assign, association_score
+from dmtrack.association import assign, association_score, innovation_sigma
 from dmtrack.boxes import homography_jacobian, iou_matrix, state_to_xyxy, warp_points, xyxy_to_state
 from dmtrack.config import TrackerConfig
 from dmtrack.kalman import KalmanFilter, KalmanNoise, sigma_of
@@ -252,8 +252,12 @@ class Tracker:
         t, cfg = self._tracks, self.config
         predicted = self._assoc_mean if self._assoc_mean is not None else t.mean
         self._assoc_mean = None
+        sigma = t.sigma
+        if cfg.uam_sigma == "innovation" and cfg.assoc != "iou":
+            r = np.sqrt(np.diagonal(self.kf.measurement_noise(t.mean), axis1=1, axis2=2)[:, :2])  # σ_R (N, 2)
+            sigma = innovation_sigma(sigma, r, predicted[:, :2] - prev_centre, cfg.uam_speed_gain)
         self._score, self._iou = association_score(
-            cfg.assoc, state_to_xyxy(predicted), prev_centre, t.sigma, dets.xyxy,
+            cfg.assoc, state_to_xyxy(predicted), prev_centre, sigma, dets.xyxy,
             (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
         )
         self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None

@@ -1,0 +1,120 @@
+"""The association / lifecycle switches of TrackerConfig (issue 12) and the named profiles.
+
+Each test builds a tiny scene whose right answer is worked out by hand in its docstring, and runs
+it under both settings of one switch; the two must differ in the stated way.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dmtrack import ConfigError, Detections, TrackerConfig, load_tracker_config
+from dmtrack.association import innovation_sigma
+from dmtrack.kalman import KalmanFilter, KalmanNoise
+from dmtrack.tracker import Tracker
+
+PROFILES = Path(__file__).resolve().parents[1] / "configs" / "profiles"
+KF = dict(motion="kalman", fusion="none", assoc="iou")
+
+
+def det(*rows):
+    """rows of (x1, y1, x2, y2, score) -> Detections (class 0)."""
+    return Detections.from_array(np.array([[*r, 0] for r in rows], float))
+
+
+def ids(tracks):
+    return sorted(t.track_id for t in tracks)
+
+
+def test_report_detection_returns_the_matched_box_posterior_smooths_it():
+    """A box still for 5 frames, then a detection 2 px to the right: "detection" reports exactly that
+    box; "posterior" reports the Kalman update, strictly between the prediction (x1 = 100) and it."""
+    for report in ("detection", "posterior"):
+        tr = Tracker(TrackerConfig(**KF, report=report))
+        for _ in range(5):
+            tr.update(det((100, 100, 120, 140, 0.9)))
+        (t,) = tr.update(det((102, 100, 122, 140, 0.9)))
+        if report == "detection":
+            np.testing.assert_array_equal(t.xyxy, [102, 100, 122, 140])
+        else:
+            assert 100.0 < t.xyxy[0] < 102.0
+
+
+def test_second_stage_all_recovers_a_lost_track_with_a_low_score_detection():
+    """Frames 1-3 matched, frame 4 missed (the track is lost), frame 5 only a 0.3 detection on it.
+    "tracked" gives low detections only to tracks matched last frame: nothing is reported at frame 5.
+    "all" lets the lost track take it: the same id is reported again."""
+    box = (100, 100, 120, 140)
+    for stage, expect in (("tracked", []), ("all", [1])):
+        tr = Tracker(TrackerConfig(**KF, second_stage=stage))
+        for _ in range(3):
+            tr.update(det((*box, 0.9)))
+        tr.update(Detections.empty())
+        assert ids(tr.update(det((*box, 0.3)))) == expect
+
+
+def test_unconfirmed_first_lets_a_newborn_keep_its_own_detection():
+    """A confirmed track A (id 1) sits at x 100-120. In frame 4 a second object B is born at x 112-132
+    (id 2; A keeps its own box). In frame 5 only B is detected. IoU(A, det) = 8/32 = 0.25, above the
+    0.1 gate. "after": the confirmed A takes the detection in the first stage and B dies; "first":
+    A and B compete and B (IoU 1) keeps it."""
+    for stage, winner in (("after", 1), ("first", 2)):
+        tr = Tracker(TrackerConfig(**KF, unconfirmed_stage=stage, match_iou=0.1))
+        for _ in range(3):
+            tr.update(det((100, 100, 120, 140, 0.9)))
+        tr.update(det((100, 100, 120, 140, 0.9), (112, 100, 132, 140, 0.9)))
+        assert ids(tr.update(det((112, 100, 132, 140, 0.9)))) == [winner]
+
+
+def test_confirm_first_frame_switch():
+    """ByteTrack reports tracks born in frame 1 at once; without it they appear from frame 2."""
+    box = det((10, 10, 30, 50, 0.9))
+    assert ids(Tracker(TrackerConfig(**KF)).update(box)) == [1]
+    tr = Tracker(TrackerConfig(**KF, confirm_first_frame=False))
+    assert tr.update(box) == []
+    assert ids(tr.update(box)) == [1]
+
+
+def test_pixel_noise_is_the_same_for_every_box_size():
+    """scale="pixel": R = diag(0.1, 0.1, 0.01, 0.1) px² and Q's velocity rows 0.01 px² whatever the
+    height; scale="height": R's cx entry is (h/20)², 100x larger for a 10x taller box."""
+    mean = np.array([[50, 50, 0.5, 10, 0, 0, 0, 0], [50, 50, 0.5, 100, 0, 0, 0, 0]], float)
+    pix = KalmanFilter(KalmanNoise(scale="pixel"))
+    np.testing.assert_allclose(np.diagonal(pix.measurement_noise(mean), axis1=1, axis2=2),
+                               [[0.1, 0.1, 0.01, 0.1]] * 2)
+    np.testing.assert_allclose(np.diagonal(pix.process_noise(mean), axis1=1, axis2=2)[:, 4], [0.01, 0.01])
+    hgt = KalmanFilter(KalmanNoise())
+    r = np.diagonal(hgt.measurement_noise(mean), axis1=1, axis2=2)[:, 0]
+    np.testing.assert_allclose(r, [(10 / 20) ** 2, (100 / 20) ** 2])
+    with pytest.raises(ValueError, match="scale"):
+        KalmanNoise(scale="metre")
+
+
+def test_innovation_sigma_adds_detector_noise_and_speed():
+    """σ² = σ_pred² + σ_R² + (κ v)²: 3-4-12 px -> 13 px on x; a still track keeps sqrt(σp² + σR²)."""
+    out = innovation_sigma(np.array([[3.0, 3.0]]), np.array([[4.0, 4.0]]), np.array([[24.0, 0.0]]), 0.5)
+    np.testing.assert_allclose(out, [[13.0, 5.0]])
+
+
+@pytest.mark.parametrize("field, value", [("report", "box"), ("second_stage", "lost"), ("unconfirmed_stage", "last"),
+                                          ("kalman_noise", "metre"), ("uam_sigma", "huge")])
+def test_new_choice_fields_are_validated(field, value):
+    with pytest.raises(ConfigError, match=field):
+        TrackerConfig(**{field: value})
+
+
+def test_negative_speed_gain_is_rejected():
+    with pytest.raises(ConfigError, match="uam_speed_gain"):
+        TrackerConfig(uam_speed_gain=-0.1)
+
+
+def test_paper_profile_is_the_paper_and_bytetrack_profile_is_bytetrack():
+    """configs/profiles/paper.yaml: DeformMamba + MotionGate, uam 0.7/0.2/0.1, gate 0.3 (DESIGN.md);
+    bytetrack.yaml: Kalman + IoU, gates 0.2 / 0.5 / 0.3 (ByteTrack's 1 - 0.8, 1 - 0.5, 1 - 0.7)."""
+    paper = load_tracker_config(PROFILES / "paper.yaml")
+    assert (paper.motion, paper.fusion, paper.assoc) == ("deform", "gate", "uam")
+    assert (paper.w_iou, paper.w_trend, paper.w_penalty, paper.match_iou) == (0.7, 0.2, 0.1, 0.3)
+    assert (paper.report, paper.second_stage, paper.unconfirmed_stage) == ("posterior", "tracked", "after")
+    bt = load_tracker_config(PROFILES / "bytetrack.yaml")
+    assert (bt.motion, bt.assoc, bt.match_iou, bt.match_iou_low, bt.match_iou_new) == ("kalman", "iou", 0.2, 0.5, 0.3)
+    assert (bt.high_score, bt.low_score, bt.new_track_score, bt.track_buffer) == (0.5, 0.1, 0.6, 30)
