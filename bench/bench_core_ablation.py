@@ -2,7 +2,7 @@
 
     python bench/bench_core_ablation.py --make            # write the tune sequences when missing
     python bench/bench_core_ablation.py                   # every configuration (~6 min on 2 shared cores)
-    python bench/bench_core_ablation.py --only base,rf-like,rf-bytetrack
+    python bench/bench_core_ablation.py --only "rf-bytetrack;base*;rf-like*"
     python bench/bench_core_ablation.py --suite DIR --split test   # the final measurement (test seeds)
 
 Inputs: every folder of ``--suite`` (default bench/out/tune) with det.txt, gt/gt.txt and meta.json.
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="folder of sequences (default bench/out/tune, or bench/out/core_test with --split test)")
     p.add_argument("--split", choices=("tune", "test"), default="tune", help="the seed range the suite must be in")
     p.add_argument("--make", action="store_true", help="write the tune sequences into --suite when missing")
-    p.add_argument("--only", default=None, help="comma-separated labels (prefix match) to run")
+    p.add_argument("--only", default=None, help="labels to run, separated by ; (a trailing * matches a prefix)")
     p.add_argument("--json", type=Path, default=None, help="write every score (per sequence too) here")
     a = p.parse_args(argv)
     a.suite = a.suite or SUITE_DIRS[a.split]
@@ -207,8 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     seqs = load(a.suite, a.split)
     configs = CONFIGS
     if a.only:
-        wanted = [w.strip() for w in a.only.split(",")]
-        configs = [c for c in CONFIGS if any(c[0].startswith(w) for w in wanted)]
+        wanted = [w.strip() for w in a.only.split(";")]
+        configs = [c for c in CONFIGS if any(c[0] == w or w.endswith("*") and c[0].startswith(w[:-1]) for w in wanted)]
     _, evaluate_mot = bt.scorer()
     print(f"# Core ablation on {a.suite} ({a.split} split): {len(seqs)} sequences, "
           f"{sum(s.frames for s in seqs)} frames, {sum(len(d) for s in seqs for d in s.dets.values())} detections\n")
@@ -221,10 +221,10 @@ def main(argv: list[str] | None = None) -> int:
         c = results[-1]["scores"]["COMBINED"]
         print(f"  {label:45s} HOTA {c['HOTA']:5.1f} IDF1 {c['IDF1']:5.1f}  ({time.perf_counter() - t0:.0f} s)",
               file=sys.stderr)
+        if a.json:   # after every configuration, so that an interrupted run keeps what it measured
+            a.json.parent.mkdir(parents=True, exist_ok=True)
+            a.json.write_text(json.dumps(results, indent=1, default=str))
     print(table(results, seqs))
-    if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps(results, indent=1, default=str))
     return 0
 
 

@@ -1,23 +1,31 @@
-# DMTrack tracker settings (dmtrack.config.TrackerConfig documents every field).
-# Defaults: the paper's association weights and IoU gate, ByteTrack's lifecycle.
-high_score: 0.5        # first-stage detections (and births) from this score
-low_score: 0.1         # second-stage detections in [low_score, high_score)
-new_track_score: 0.6   # an unmatched detection starts a track from this score
-match_iou: 0.3         # first stage: pairs with IoU below are never matched (paper)
-match_iou_low: 0.5     # second stage (ByteTrack)
-match_iou_new: 0.3     # unconfirmed tracks (ByteTrack)
-assoc: uam             # uam = 0.7 IoU + 0.2 TrendSim + 0.1 Penalty | iou | sigma
+# DMTrack tracker settings (dmtrack.config.TrackerConfig documents every field and its trade-off).
+# Defaults: what won on the tune split (bench/RESULTS_core.md, bench/bench_core_ablation.py).
+# The paper's method and ByteTrack's settings: configs/profiles/paper.yaml, configs/profiles/bytetrack.yaml.
+high_score: 0.6        # first-stage detections (and births) from this score (Roboflow trackers)
+low_score: 0.0         # second-stage detections: every score below high_score
+new_track_score: 0.7   # an unmatched detection starts a track from this score (Roboflow trackers)
+match_iou: 0.1         # first stage: pairs with IoU below are never matched (paper: 0.3)
+match_iou_low: 0.1     # second stage (ByteTrack: 0.5)
+match_iou_new: 0.1     # unconfirmed tracks (ByteTrack: 0.3)
+assoc: iou             # iou | uam = 0.7 IoU + 0.2 TrendSim + 0.1 Penalty | sigma
 w_iou: 0.7
 w_trend: 0.2
 w_penalty: 0.1
+uam_sigma: prediction  # prediction (paper) | innovation (σ_pred² + σ_R² + (κ v)²)
+uam_speed_gain: 0.5    # κ of uam_sigma: innovation
 track_buffer: 30       # frames a lost track is kept at 30 fps (scaled by frame_rate)
 frame_rate: 30.0
 class_aware: true      # match only detections of the track's class
 duplicate_iou: 0.85
 max_detections: 2000   # per frame, highest scores first; the rest are dropped and counted
-motion: deform         # kalman | lstm | mamba | deform (DeformMamba)
-fusion: gate           # none | average | gate (MotionGate)
+motion: kalman         # kalman | lstm | mamba | deform (DeformMamba)
+fusion: none           # none | average | gate (MotionGate)
 weights: null          # learned weights; null = the shipped ones
 history_length: 8
 std_weight_position: 0.05
 std_weight_velocity: 0.00625
+kalman_noise: height   # height (ByteTrack) | pixel (Roboflow trackers)
+unconfirmed_stage: first  # newborn tracks compete in the first stage (Roboflow) | after (ByteTrack)
+second_stage: all      # low detections may continue any track left (Roboflow) | tracked (ByteTrack)
+confirm_first_frame: true  # tracks born in frame 1 are confirmed at once (ByteTrack)
+report: detection      # the matched detection's box (Roboflow) | posterior (Kalman, ByteTrack)

@@ -1,6 +1,11 @@
 """Tracker configuration: every threshold and weight, documented, validated on load.
 
-`configs/tracker.yaml` holds the same fields with the paper's / ByteTrack's defaults.
+The defaults (= `configs/tracker.yaml`) are what won on the tune split (bench/RESULTS_core.md,
+bench/bench_core_ablation.py): Kalman motion, IoU scoring with 0.1 gates, Roboflow trackers'
+stage and score rules, ByteTrack's height-relative Kalman noise, the matched detection's box
+reported. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
+DESIGN.md states it: DeformMamba + MotionGate, uam 0.7 / 0.2 / 0.1, gate 0.3, ByteTrack lifecycle)
+and `configs/profiles/bytetrack.yaml` (ByteTrack's own settings); `--config` takes either.
 """
 from __future__ import annotations
 
@@ -80,13 +85,13 @@ class TrackerConfig:
                         (Roboflow trackers' values), which trusts small boxes as much as big ones
     """
 
-    high_score: float = 0.5
-    low_score: float = 0.1
-    new_track_score: float = 0.6
-    match_iou: float = 0.3
-    match_iou_low: float = 0.5
-    match_iou_new: float = 0.3
-    assoc: str = "uam"
+    high_score: float = 0.6
+    low_score: float = 0.0
+    new_track_score: float = 0.7
+    match_iou: float = 0.1
+    match_iou_low: float = 0.1
+    match_iou_new: float = 0.1
+    assoc: str = "iou"
     w_iou: float = 0.7
     w_trend: float = 0.2
     w_penalty: float = 0.1
@@ -97,17 +102,17 @@ class TrackerConfig:
     class_aware: bool = True
     duplicate_iou: float = 0.85
     max_detections: int = 2000
-    motion: str = "deform"
-    fusion: str = "gate"
+    motion: str = "kalman"
+    fusion: str = "none"
     weights: str | None = None
     history_length: int = 8
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     kalman_noise: str = "height"
-    unconfirmed_stage: str = "after"
-    second_stage: str = "tracked"
+    unconfirmed_stage: str = "first"
+    second_stage: str = "all"
     confirm_first_frame: bool = True
-    report: str = "posterior"
+    report: str = "detection"
 
     def __post_init__(self) -> None:
         _validate(self, source="TrackerConfig")

@@ -73,11 +73,15 @@ def test_low_score_detections_continue_tracks_but_never_start_them():
 
 
 def test_pairs_below_the_iou_gate_are_never_matched():
-    tr = Tracker(TrackerConfig())
+    """Shifted by 15 px of a 20 px wide box: IoU = 5*40 / (2*800 - 200) = 0.14: below the paper's
+    0.3 gate (no match, the track is lost), above the default 0.1 gate (the same id continues)."""
+    tr = Tracker(TrackerConfig(match_iou=0.3, match_iou_low=0.3, match_iou_new=0.3))
     tr.update(np.array([box(100, 100)]))
-    # shifted by 15 px of a 20 px wide box: IoU = 5*40 / (2*800 - 200) = 0.14 < 0.3
     out = tr.update(np.array([box(115, 100)]))
     assert out == [] and len(tr.lost_tracks()) == 1
+    tr = Tracker(TrackerConfig())
+    tr.update(np.array([box(100, 100)]))
+    assert ids(tr.update(np.array([box(115, 100)]))) == [1]
 
 
 def test_class_aware_matching():
