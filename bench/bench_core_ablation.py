@@ -48,8 +48,15 @@ RECIPE = [
     ("jerky", "visdrone", 30),
 ]
 
-# ByteTrack lifecycle as the paper / ByteTrack publish it, Kalman motion and IoU scoring: the base.
-BASE = {"motion": "kalman", "fusion": "none", "assoc": "iou"}
+# The paper's profile (configs/profiles/paper.yaml: the default before issue 12), every field spelt
+# out so that the rows do not move when TrackerConfig's defaults do.
+PAPER = {"motion": "deform", "fusion": "gate", "assoc": "uam", "w_iou": 0.7, "w_trend": 0.2, "w_penalty": 0.1,
+         "uam_sigma": "prediction", "high_score": 0.5, "low_score": 0.1, "new_track_score": 0.6, "match_iou": 0.3,
+         "match_iou_low": 0.5, "match_iou_new": 0.3, "track_buffer": 30, "class_aware": True, "duplicate_iou": 0.85,
+         "kalman_noise": "height", "unconfirmed_stage": "after", "second_stage": "tracked",
+         "confirm_first_frame": True, "report": "posterior"}
+# ByteTrack lifecycle with the paper's gate, Kalman motion and IoU scoring: the base of the ablation.
+BASE = {**PAPER, "motion": "kalman", "fusion": "none", "assoc": "iou"}
 # Roboflow trackers 2.6.1 ByteTrackTracker() defaults, expressed in TrackerConfig fields.
 RF_LIKE = {**BASE, "match_iou": 0.1, "match_iou_low": 0.1, "match_iou_new": 0.1, "report": "detection",
            "high_score": 0.6, "new_track_score": 0.7, "low_score": 0.0, "second_stage": "all",
@@ -66,7 +73,8 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("rf-bytetrack", "rf-bytetrack", {}),
     ("rf-bytetrack xcycsr", "rf-bytetrack", {"state_estimator_class": "XCYCSR"}),
     ("boxmot-bytetrack", "boxmot-bytetrack", {}),
-    ("default (deform+gate+uam)", "dmtrack", {}),
+    ("paper profile (previous default: deform+gate+uam)", "dmtrack", PAPER),
+    ("default (configs/tracker.yaml)", "dmtrack", {}),
     ("base: kalman+iou, ByteTrack lifecycle", "dmtrack", BASE),
     # one Roboflow difference at a time, on the base
     ("base + gates 0.1", "dmtrack", {**BASE, "match_iou": 0.1, "match_iou_low": 0.1, "match_iou_new": 0.1}),

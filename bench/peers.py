@@ -24,7 +24,8 @@ import numpy as np
 
 #: name -> (package, what it is); the order is the order of the results table.
 TRACKERS: dict[str, str] = {
-    "dmtrack": "dmtrack.Tracker, default TrackerConfig (Kalman + uncertainty-aware matching)",
+    "dmtrack": "dmtrack.Tracker, default TrackerConfig (what `dmtrack track DETS --out RES` runs)",
+    "dmtrack-kf-iou": "dmtrack.Tracker, `--motion kalman --assoc iou`",
     "boxmot-bytetrack": "boxmot 25.0.0 ByteTrack()",
     "boxmot-ocsort": "boxmot 25.0.0 OcSort()",
     "boxmot-botsort": "boxmot 25.0.0 BotSort(use_embeddings=False, use_cmc=False, reid_weights=None)",
@@ -67,13 +68,23 @@ def _check_dets(dets: np.ndarray) -> np.ndarray:
 
 # --- dmtrack --------------------------------------------------------------------------------------
 
-def _make_dmtrack(frame_rate: float, image_size: tuple[int, int], config=None, motion_model=None) -> Adapter:
-    """config: a TrackerConfig (its frame rate is replaced by ``frame_rate``); None: the default.
-    motion_model: a shared, already built motion model (saves loading weights per sequence)."""
-    from dmtrack import Detections, Tracker, TrackerConfig
+#: dmtrack variants: name -> load_tracker_config overrides (as the `dmtrack track` flags give them)
+DMTRACK_VARIANTS: dict[str, dict[str, str]] = {
+    "dmtrack": {},
+    "dmtrack-kf-iou": {"motion": "kalman", "assoc": "iou"},
+}
 
-    config = (config or TrackerConfig()).replace(frame_rate=float(frame_rate))
-    tracker = Tracker(config, motion_model=motion_model)
+
+def _make_dmtrack(name: str, frame_rate: float, image_size: tuple[int, int], config=None,
+                  motion_model=None) -> Adapter:
+    """config: a TrackerConfig for ablations (its frame rate is replaced by ``frame_rate``); None:
+    the variant's load_tracker_config. motion_model: a shared, already built motion model (saves
+    loading weights per sequence)."""
+    from dmtrack import Detections, Tracker, load_tracker_config
+
+    if config is None:
+        config = load_tracker_config(None, **DMTRACK_VARIANTS[name])
+    tracker = Tracker(config.replace(frame_rate=float(frame_rate)), motion_model=motion_model)
 
     def prepare(dets: np.ndarray) -> Any:
         return Detections.from_array(_check_dets(dets))
@@ -90,7 +101,7 @@ def _make_dmtrack(frame_rate: float, image_size: tuple[int, int], config=None, m
             out[i, 4] = t.track_id
         return out
 
-    return Adapter("dmtrack", tracker, prepare, step, postprocess)
+    return Adapter(name, tracker, prepare, step, postprocess)
 
 
 # --- boxmot ---------------------------------------------------------------------------------------
@@ -176,8 +187,8 @@ def make_tracker(name: str, frame_rate: float, image_size: tuple[int, int] = (12
     options     for ablations only: dmtrack takes ``config`` / ``motion_model``, the Roboflow
                 trackers constructor keywords; the published defaults are what the tables use.
     """
-    if name == "dmtrack":
-        return _make_dmtrack(frame_rate, image_size, **options)
+    if name in DMTRACK_VARIANTS:
+        return _make_dmtrack(name, frame_rate, image_size, **options)
     if name.startswith("boxmot-") and name in TRACKERS:
         return _make_boxmot(name, frame_rate, image_size)
     if name.startswith("rf-") and name in TRACKERS:
