@@ -1,6 +1,11 @@
 """Tracker configuration: every threshold and weight, documented, validated on load.
 
-`configs/tracker.yaml` holds the same fields with the paper's / ByteTrack's defaults.
+The defaults (= `configs/tracker.yaml`) are what won on the tune split (bench/RESULTS_core.md,
+bench/bench_core_ablation.py): Kalman motion, IoU scoring with 0.1 gates, Roboflow trackers'
+stage and score rules, ByteTrack's height-relative Kalman noise, the matched detection's box
+reported. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
+DESIGN.md states it: DeformMamba + MotionGate, uam 0.7 / 0.2 / 0.1, gate 0.3, ByteTrack lifecycle)
+and `configs/profiles/bytetrack.yaml` (ByteTrack's own settings); `--config` takes either.
 """
 from __future__ import annotations
 
@@ -32,9 +37,35 @@ class TrackerConfig:
       match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
                         low scores are often false positives)
       match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3)
+    Stages (which tracks each stage may take):
+      unconfirmed_stage "after": newborn tracks get the high detections left after the confirmed
+                        tracks took theirs (ByteTrack); "first": they compete with the confirmed
+                        tracks in the first stage (Roboflow trackers), so a newborn is not robbed
+                        of its own detection by a coasting track, at the price of a newborn
+                        false positive sometimes taking a confirmed track's detection
+      second_stage      "tracked": low-score detections continue only tracks matched in the
+                        previous frame (ByteTrack); "all": lost and newborn tracks too (Roboflow
+                        trackers): recovers objects after a miss whose detection comes back weak,
+                        at the price of more continuations by clutter
+      confirm_first_frame  tracks born in the first frame are confirmed at once (ByteTrack); off,
+                        every track needs a second matched frame (Roboflow trackers)
     Scoring (see dmtrack.association):
       assoc             "uam" (0.7 IoU + 0.2 TrendSim + 0.1 Penalty), "iou", or "sigma" (Penalty only)
       w_iou, w_trend, w_penalty  the uam weights
+      uam_sigma         the σ̄ of TrendSim's fade-out and of the Penalty: "prediction" (the paper:
+                        the predicted centre's σ), or "innovation": σ̄² = σ_pred² + σ_R² + (κ·|v|)²,
+                        the spread of where the detection can really be: the prediction's own
+                        uncertainty, the detector's (R), and a constant-velocity error that grows
+                        with the pixel speed |v| (fast apparent motion: a yawing camera, fast
+                        traffic). With "prediction", a fast track's true detection lies many σ away
+                        and its Penalty is ~0, like a wrong one's: the term only rewards slow tracks
+      uam_speed_gain    κ above: the share of the per-frame pixel velocity that the next frame's
+                        position may differ by (0 drops the term)
+    Output:
+      report            "posterior": a matched track's box is the Kalman posterior (smoothed,
+                        lags a turning object by the filter's gain); "detection": the matched
+                        detection's own box (Roboflow trackers; exact where the detector is
+                        exact, jitters with it). Coasting tracks report the prediction either way.
     Lifecycle:
       track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30
       frame_rate        video frame rate (frames per second)
@@ -49,31 +80,40 @@ class TrackerConfig:
       fusion            "none" | "average" | "gate"
       weights           path to learned weights (None: the shipped ones)
       history_length    T, states kept per track for the learned model
-    Kalman noise (ByteTrack's, relative to box height):
-      std_weight_position, std_weight_velocity
+    Kalman noise (dmtrack.kalman):
+      kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
+                        std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
+                        (Roboflow trackers' values), which trusts small boxes as much as big ones
     """
 
-    high_score: float = 0.5
-    low_score: float = 0.1
-    new_track_score: float = 0.6
-    match_iou: float = 0.3
-    match_iou_low: float = 0.5
-    match_iou_new: float = 0.3
-    assoc: str = "uam"
+    high_score: float = 0.6
+    low_score: float = 0.0
+    new_track_score: float = 0.7
+    match_iou: float = 0.1
+    match_iou_low: float = 0.1
+    match_iou_new: float = 0.1
+    assoc: str = "iou"
     w_iou: float = 0.7
     w_trend: float = 0.2
     w_penalty: float = 0.1
+    uam_sigma: str = "prediction"
+    uam_speed_gain: float = 0.5
     track_buffer: int = 30
     frame_rate: float = 30.0
     class_aware: bool = True
     duplicate_iou: float = 0.85
     max_detections: int = 2000
-    motion: str = "deform"
-    fusion: str = "gate"
+    motion: str = "kalman"
+    fusion: str = "none"
     weights: str | None = None
     history_length: int = 8
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
+    kalman_noise: str = "height"
+    unconfirmed_stage: str = "first"
+    second_stage: str = "all"
+    confirm_first_frame: bool = True
+    report: str = "detection"
 
     def __post_init__(self) -> None:
         _validate(self, source="TrackerConfig")
@@ -91,6 +131,11 @@ _CHOICES = {
     "assoc": ("iou", "sigma", "uam"),
     "motion": ("kalman", "lstm", "mamba", "deform"),
     "fusion": ("none", "average", "gate"),
+    "kalman_noise": ("height", "pixel"),
+    "unconfirmed_stage": ("after", "first"),
+    "second_stage": ("tracked", "all"),
+    "report": ("posterior", "detection"),
+    "uam_sigma": ("prediction", "innovation"),
 }
 _UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
                   "match_iou_new", "duplicate_iou")
@@ -120,6 +165,8 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
             raise ConfigError(f"{source}: field '{name}' must be one of {', '.join(valid)}; got {getattr(cfg, name)!r}")
     if cfg.low_score > cfg.high_score:
         raise ConfigError(f"{source}: low_score ({cfg.low_score}) must not exceed high_score ({cfg.high_score})")
+    if cfg.uam_speed_gain < 0:
+        raise ConfigError(f"{source}: field 'uam_speed_gain' must be >= 0, got {cfg.uam_speed_gain}")
     if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2 or cfg.max_detections < 1:
         raise ConfigError(f"{source}: frame_rate > 0, track_buffer >= 1, history_length >= 2 and "
                           "max_detections >= 1 are required")
