@@ -8,8 +8,8 @@ from __future__ import annotations
 import pytest
 
 from mav._pymavlink import mavlink
-from mav.camera_protocol import BUILDERS, REQUESTABLE, CameraIdentity, CameraReporter, MessageSchedule
-from mav.commands import CommandConfig, CommandHandler, Reason, RequestMessage, Resolution, Select, Stop
+from mav.camera_protocol import BUILDERS, REQUESTABLE, CameraIdentity, CameraReporter
+from mav.commands import CommandConfig, CommandHandler, Reason, RequestMessage, Resolution, Stop
 
 CAMERA = (1, mavlink.MAV_COMP_ID_CAMERA)
 AUTOPILOT = (1, mavlink.MAV_COMP_ID_AUTOPILOT1)
@@ -140,9 +140,10 @@ def test_get_message_interval_answers_message_interval_from_the_camera():
 
 
 def test_qgc_interval_after_track_and_stop_obeyed_within_bounds():
-    """QGroundControl src/Camera/VehicleCameraControl.cc: after a track command it sends
-    MAV_CMD_SET_MESSAGE_INTERVAL(CAMERA_TRACKING_IMAGE_STATUS, 500000), and −1 after
-    STOP_TRACKING. Intervals are clamped to 50 ms – 60 s; 0 restores the default."""
+    """QGroundControl src/Camera/VehicleCameraControl.cc: startTracking() is followed by
+    _requestTrackingStatus(), which sends MAV_CMD_SET_MESSAGE_INTERVAL(CAMERA_TRACKING_IMAGE_STATUS,
+    interval µs) to the camera (500000, and −1 after STOP_TRACKING, as issue 15 observed).
+    Intervals are clamped to 50 ms – 60 s; 0 restores the default."""
     h = CommandHandler()
     gcs = mavlink.MAVLink(None)
 
