@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-__all__ = ["SPLITS", "EVAL_ONLY", "split_of", "seeds_of", "recording_seed", "recording_split"]
+__all__ = ["SPLITS", "EVAL_ONLY", "GENERATOR", "split_of", "seeds_of", "recording_seed", "recording_split"]
 
 #: split -> inclusive seed range (first, last)
 SPLITS: dict[str, tuple[int, int]] = {

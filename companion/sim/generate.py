@@ -35,7 +35,7 @@ from companion.sim.scene import Layout, build_layout, render_texture
 from companion.sim.targets import CATEGORY_NAMES, TargetSet, box_corners, simulate_targets
 from companion.sim.visibility import FrameTruth, annotate_frame, project_region
 from companion.sim import writers
-from dmtrack.splits import split_of
+from dmtrack.splits import GENERATOR, split_of
 from dmtrack.geometry.camera import C0, CameraModel, project_with_depth, save_camera_yaml
 from dmtrack.geometry.rotations import quat_to_matrix
 
@@ -404,7 +404,7 @@ def generate(cfg: ScenarioConfig, out_dir: str | Path, progress=None) -> Recordi
     elif progress is not None:
         progress.update(cfg.frames)
     meta = {
-        "generator": "companion.sim",
+        "generator": GENERATOR,
         "preset": cfg.preset,
         "seed": cfg.seed,
         "frames": cfg.frames,
@@ -464,7 +464,7 @@ def generate_trajectories(cfg: ScenarioConfig, out_dir: str | Path, n_sequences:
             for k2 in np.argsort(sc.targets.ids[tr.index]):
                 rows.append((f + 1, int(sc.targets.ids[tr.index[k2]]), tr.box[k2], float(tr.visibility[k2])))
         writers.write_gt(d / "gt.txt", rows)
-        meta = {"generator": "companion.sim", "mode": "trajectories", "preset": c.preset, "seed": c.seed,
+        meta = {"generator": GENERATOR, "mode": "trajectories", "preset": c.preset, "seed": c.seed,
                 "frames": c.frames, "fps": c.fps, "command": c.command_line}
         (d.parent / "meta.json").write_text(json.dumps(meta, indent=2))
         out.append(d / "gt.txt")
