@@ -120,13 +120,13 @@ class FramePipeline:
         ``measurable`` False (a frame of the wrong size, a frame without a time): nothing is
         detected or compensated, the tracks coast."""
         H, source, pose = None, "none", None
-        if gray is None and frame is not None:
-            gray = frame.gray
         if not measurable or t is None:
             if self.cmc is not None and t is None:
                 self.cmc.reset()
             dets = Detections.empty()
         else:
+            if gray is None and frame is not None:
+                gray = frame.gray
             t0 = time.perf_counter()
             if self.poses is not None:
                 pose = self.poses(t - self.latency_s)

@@ -22,6 +22,7 @@ from test_fault_kit import (ACTIVE, COASTING, H, IDLE, STOP, T0, TRACK_POINT, W,
 from test_fault_replay import check_complete
 
 REC = Path(__file__).parent / "recordings" / "orbit_track"
+ERROR = 2   # CAMERA_TRACKING_STATUS_FLAGS_ERROR: lost while still selected (companion/target.py)
 APP_BUG_RES = ("companion/app.py Companion.process returns early on a frame of the wrong size without "
                "_send_due: while the camera's resolution is wrong no HEARTBEAT and no tracking status go out")
 
@@ -86,7 +87,7 @@ def test_camera_changes_resolution_heartbeat_and_status_go_on(tmp_path):
     run = selected_run(tmp_path, seconds, fps, override={k: small for k in range(45, int(seconds * fps) + 1)})
     hb = [m._timestamp - T0 for m in run.of("HEARTBEAT")]
     assert max(hb) > seconds - 1.5                                  # still alive for the GCS
-    assert run.status_at(seconds - 0.2) in (IDLE, ACTIVE | COASTING)  # and not a stale ACTIVE
+    assert run.status_at(seconds - 0.2) in (IDLE, ACTIVE | COASTING, ERROR)  # lost, not a stale ACTIVE
 
 
 def test_source_stall_in_live_mode_keeps_heartbeats_going(tmp_path):
