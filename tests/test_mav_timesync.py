@@ -120,3 +120,35 @@ def test_reboot_without_system_time_maps_at_once():
     assert clk.source == "receive" and clk.skew is None
     assert clk.observe(0.1, 60.0 + OFFSET) == "reboot"
     assert clk.ready and abs(clk.to_unix(0.1) - (60.0 + OFFSET)) < 1e-9
+
+
+def test_frames_on_the_receive_clock_map_a_disagreeing_autopilot_on_it_with_one_warning(caplog):
+    """A log played back as a live link: SYSTEM_TIME a year behind this computer's clock. Live
+    frames are stamped on the receive clock, so the mapping must be the receive one (offset =
+    receive − boot), not SYSTEM_TIME's; an agreeing autopilot keeps SYSTEM_TIME."""
+    year = 365 * 86400.0
+    caplog.set_level("WARNING", logger="mav.timesync")
+    for live, want in ((True, "receive"), (False, "system_time")):
+        clk = AutopilotClock(TimeSyncConfig(frames_on_receive_clock=live))
+        for k in range(20):
+            boot = 1.0 + 0.1 * k
+            clk.observe(boot, boot + OFFSET + 0.002)
+            clk.add_system_time(int((boot + OFFSET - year) * 1e6), int(boot * 1000), boot + OFFSET + 0.002)
+        assert clk.source == want
+        expected = OFFSET + 0.002 if live else OFFSET - year
+        assert clk.to_unix(3.0) == pytest.approx(3.0 + expected, abs=1e-3)
+    assert caplog.text.count("mapped on the receive clock") == 1
+    agree = AutopilotClock(TimeSyncConfig(frames_on_receive_clock=True))
+    for k in range(5):
+        boot = 1.0 + 0.1 * k
+        agree.observe(boot, boot + OFFSET + 0.002)
+        agree.add_system_time(int((boot + OFFSET) * 1e6), int(boot * 1000), boot + OFFSET + 0.002)
+    assert agree.source == "system_time"
+
+
+def test_no_gps_time_on_a_live_link_warns_once(caplog):
+    caplog.set_level("WARNING", logger="mav.timesync")
+    clk = AutopilotClock(TimeSyncConfig(frames_on_receive_clock=True))
+    for k in range(3):
+        clk.add_system_time(0, 1000 + 100 * k, 1.0 + 0.1 * k + OFFSET)
+    assert caplog.text.count("time_unix_usec 0") == 1

@@ -269,3 +269,20 @@ def test_live_reader_paces_a_file_by_its_stamps(video):
     assert elapsed >= span * 0.9
     assert taken[-1].index == len(PTS) and reader.stats.dropped == 0
     assert reader.get(timeout=0.01) is None
+
+
+def test_live_reader_stamps_with_the_wall_clock_and_loops(video):
+    """A file played live: each frame gets the clock's time when released (not its PTS), and with
+    reopen it plays again with frame numbers going on."""
+    clock = iter(np.arange(1000.0, 2000.0, 1.0))
+    with LiveReader(FileSource(video, video_start=0.0), paced=True, speed=8.0, stamp=lambda: next(clock),
+                    reopen=lambda: FileSource(video, video_start=0.0), start=False) as reader:
+        assert not reader.started
+        reader.start()
+        taken = []
+        while len(taken) < 2 * len(PTS) and (f := reader.get(timeout=2.0)) is not None:
+            taken.append(f)
+    idx = [f.index for f in taken]
+    assert idx == sorted(set(idx)) and idx[-1] > len(PTS) and idx[0] == 1       # the second pass goes on counting
+    times = np.array([f.time for f in taken])
+    assert np.all(times >= 1000.0) and np.all(np.diff(times) > 0)                    # stamped by the clock, in order
