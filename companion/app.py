@@ -349,9 +349,10 @@ class Companion:
         t0 = time.monotonic()
         worker.start()
         while worker.is_alive():
-            now = time.time()
-            self._pump(now)
-            self._send_due(now)
+            if not self.config.replay:   # a replay's messages are due on the frames' clock, not now
+                now = time.time()
+                self._pump(now)
+                self._send_due(now)
             worker.join(0.05)
         if failure:
             raise StartupError(str(failure[0])) from failure[0]
