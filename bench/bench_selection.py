@@ -120,12 +120,32 @@ def live(rec: Path, out: Path) -> None:
         ap.close()
 
 
+def reacquired_right(rec: Path, target_csv: Path, window) -> tuple[int, int]:
+    """(re-acquisitions whose new box has IoU ≥ 0.5 with the selected gt object, all) in a window."""
+    from companion.outputs.target_log import read_target_log
+    from dmtrack.boxes import iou_matrix
+    from dmtrack.formats.mot import read_mot_results
+
+    gt = read_mot_results(rec / "gt" / "gt.txt")
+    log = read_target_log(target_csv)
+    right = total = 0
+    for i in np.flatnonzero(log["reacquired"]):
+        f = int(log["frame"][i])
+        if not window.first <= f <= window.last:
+            continue
+        total += 1
+        row = (gt.frame == f) & (gt.id == window.target_id)
+        right += bool(row.any() and iou_matrix(gt.xyxy[row], log["xyxy"][i][None])[0, 0] >= 0.5)
+    return right, total
+
+
 def main() -> int:
     from companion.sim.selection_score import score_run
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="2000-2005", help="A-B or comma list, within the test split 2000-2999")
     p.add_argument("--live", action="store_true", help="also play each recording live over UDP")
+    p.add_argument("--rescore", action="store_true", help="score the runs already under bench/out/selection/runs")
     args = p.parse_args()
     if "-" in args.seeds:
         lo, hi = (int(v) for v in args.seeds.split("-"))
@@ -138,7 +158,8 @@ def main() -> int:
         rec = make_recording(seed)
         for mode in ("replay", "live") if args.live else ("replay",):
             out = OUT / "runs" / f"{rec.name}_{mode}"
-            (replay if mode == "replay" else live)(rec, out)
+            if not (args.rescore and (out / "target.csv").exists()):
+                (replay if mode == "replay" else live)(rec, out)
             summary = json.loads((out / "summary.json").read_text())
             for w in score_run(rec, out / "target.csv"):
                 gaps = [g for g in w.gaps if g[1] - g[0] + 1 >= 3]   # gaps of ≥ 3 frames (0.1 s)
@@ -146,11 +167,13 @@ def main() -> int:
                              "visible": w.visible, "share": w.share,
                              "gaps": len(gaps), "gaps_coasting": float(np.mean([g[2] for g in gaps])) if gaps else None,
                              "gaps_recovered_0.5s": sum(g[3] <= 0.5 for g in gaps),
-                             "reacquisitions": summary["reacquisitions"]})
+                             "reacquisitions": summary["reacquisitions"],
+                             "reacquired_right": reacquired_right(rec, out / "target.csv", w)})
                 r = rows[-1]
                 print(f"{r['rec']:14s} {mode:6s} target {r['target']:3d} frames {w.first}-{w.last}: "
                       f"{r['share']:.1%} of {w.visible} visible frames; gaps ≥ 0.1 s {r['gaps']} "
-                      f"(recovered ≤ 0.5 s: {r['gaps_recovered_0.5s']}); re-acquisitions {r['reacquisitions']}",
+                      f"(recovered ≤ 0.5 s: {r['gaps_recovered_0.5s']}); re-acquisitions in the window "
+                      f"{r['reacquired_right'][0]} right / {r['reacquired_right'][1]}",
                       flush=True)
     for mode in ("replay", "live"):
         shares = [r["share"] for r in rows if r["mode"] == mode]

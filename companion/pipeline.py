@@ -81,6 +81,12 @@ class PoseOnce:
             self.queries += 1
         return self._pose
 
+    @property
+    def last_reason(self) -> str:
+        """Why the provider gave no pose (the telemetry store's ``last_reason``), for the CMC's counts."""
+        owner = getattr(self.provider, "__self__", self.provider)
+        return str(getattr(owner, "last_reason", "no pose"))
+
 
 class FramePipeline:
     """Per-frame steps of the module docstring.

@@ -316,6 +316,8 @@ def test_status_stream_active_after_selection_idle_after_stop(live_session):
 def test_summary_written_when_the_video_ends(live_session):
     out, _, events, log = live_session
     assert events["exited_by_itself"] and events["rc"] == 0, log
+    # a file on a live link is a camera: stamped on this computer's clock, frames.csv not used
+    assert log.count(f"--frame-times {REC / 'frames.csv'} ignored") == 1, log
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mode"] == "live"
     assert summary["frames"] + summary["dropped_frames"] >= 200, summary
