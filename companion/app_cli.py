@@ -77,6 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--status-hz", type=float, help="CAMERA_TRACKING_IMAGE_STATUS rate (default 10)")
     p.add_argument("--max-target-speed", dest="max_target_speed_m_s", type=float,
                    help="bound of the target velocity reported and followed, m/s (default 50)")
+    p.add_argument("--coast-timeout", dest="coast_timeout_s", type=float,
+                   help="report the target ACTIVE|COASTING this long after its last match, then ERROR, s (default 2)")
     p.add_argument("--lost-timeout", dest="lost_timeout_s", type=float,
                    help="release the selection after its target has been lost this long, s (default 10)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
