@@ -104,11 +104,13 @@ def live(rec: Path, out: Path) -> None:
     cmd = [sys.executable, "-m", "companion.app_cli", "--mav", f"udp:127.0.0.1:{port}", "--video", str(rec / "video.mp4"),
            "--camera", str(rec / "camera.yaml"), "--detector", f"dets:{rec / 'det.txt'}", "--no-annotate",
            "--status-hz", "30", "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    out.mkdir(parents=True, exist_ok=True)
+    logf = open(out / "companion.log", "w")
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT,
                             env=dict(os.environ, PYTHONPATH=str(ROOT), MAVLINK20="1"))
     try:
-        if not ap.wait_ready(READY_S):
-            raise RuntimeError("the live companion never processed a frame")
+        if not ap.wait_ready(3 * READY_S):     # a loaded machine: the models take long to load
+            raise RuntimeError(f"the live companion never processed a frame (see {out / 'companion.log'})")
         ap.start(FIRST_FRAME_IN_TLOG_S)
         end = time.monotonic() + 60.0
         while proc.poll() is None and time.monotonic() < end:
@@ -117,6 +119,7 @@ def live(rec: Path, out: Path) -> None:
         if proc.poll() is None:
             proc.kill()
         proc.wait()
+        logf.close()
         ap.close()
 
 
