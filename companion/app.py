@@ -33,12 +33,12 @@ from dmtrack import Tracker, load_tracker_config
 from dmtrack.geometry.camera import CameraModel
 from dmtrack.geometry.cmc import make_cmc_source
 from dmtrack.geometry.geodetic import ned_to_geodetic
-from dmtrack.geometry.geolocate import geolocate_box
-from dmtrack.types import Detections, Track, TrackState
+from dmtrack.types import Track, TrackState
 
 from companion.outputs import json_default
-from companion.follow import GimbalFollowConfig, VehicleFollowConfig, follow_velocity, gimbal_rates
-from companion.selection import TargetSelection, TargetState
+from companion.follow import FollowSettings, GimbalController, follow_velocity
+from companion.pipeline import FramePipeline, FrameResult, PoseOnce
+from companion.target import Target, TargetConfig, TargetState, TargetStatus
 
 log = logging.getLogger(__name__)
 
@@ -72,16 +72,26 @@ class AppConfig:
     sysid, compid  the companion's MAVLink ids (the vehicle's sysid, MAV_COMP_ID_CAMERA)
     autopilot      (sysid, compid) telemetry and heartbeats are taken from
     gimbal         (sysid, compid) of the gimbal device
-    allowed_senders  who may command the camera: "SYSID" (any component) or "SYSID:COMPID" entries
+    allowed_senders  who may send control commands besides the autopilot: "SYSID" (any component) or
+                   "SYSID:COMPID" entries (default 255 and 245: QGroundControl / MAVProxy / Mission
+                   Planner and MAVSDK); read-only requests are answered for anyone
+    heartbeat_type camera | onboard_controller (mav.camera_protocol: which ArduPilot looks for)
     beacon_sysid   sysid of the follow beacon (ArduPilot FOLL_SYSID)
     signing_key    MAVLink 2 signing key file (32 raw bytes or 64 hex characters); never logged
     require_signing  drop unsigned commands
+    coast_timeout_s  the target is reported COASTING this long after its last match, then ERROR
     lost_timeout_s the selection is released after its target has been lost this long
+    max_target_speed_m_s  bound of the target velocity reported and fed to following
     status_hz      CAMERA_TRACKING_IMAGE_STATUS rate
+    loop           live mode on a file: start again at its end
+    hfov_deg       without --camera: the horizontal field of view of the assumed camera
     stream         udp:HOST:PORT: the frames the tracker saw as H.264 RTP to the ground station
                    (companion.outputs.stream), advertised by VIDEO_STREAM_INFORMATION; None = off
     stream_overlay, stream_width, stream_bitrate, stream_gop   StreamConfig's overlay, width,
                    bitrate, gop
+    follow_settings  companion.follow.FollowSettings (--config's follow: section); None: defaults
+    safety         mav.follow.SafetyConfig (--config's safety: section); None: defaults, with any
+                   mode allowed for gimbal following and the profile's modes for vehicle following
     """
 
     video: str | None = None
@@ -102,18 +112,25 @@ class AppConfig:
     compid: int = 100
     autopilot: tuple[int, int] = (1, 1)
     gimbal: tuple[int, int] = (1, 154)
-    allowed_senders: tuple[int | str, ...] = (255,)
+    allowed_senders: tuple[int | str, ...] = (255, 245)
+    heartbeat_type: str = "camera"
     beacon_sysid: int = 2
     signing_key: str | None = None
     telemetry: object = None   # mav.telemetry.TelemetryConfig (--config's telemetry: section); None: defaults
     require_signing: bool = False
-    lost_timeout_s: float = 3.0
+    coast_timeout_s: float = 2.0
+    lost_timeout_s: float = 10.0
+    max_target_speed_m_s: float = 50.0
     status_hz: float = 10.0
+    loop: bool = False
+    hfov_deg: float = 60.0
     stream: str | None = None
     stream_overlay: bool = True
-    stream_width: int = 0
+    stream_width: int = 640
     stream_bitrate: int = 2_000_000
     stream_gop: int = 15
+    follow_settings: object = None
+    safety: object = None
 
     def __post_init__(self) -> None:
         if self.follow not in FOLLOW_MODES:
@@ -123,10 +140,21 @@ class AppConfig:
         if self.latency is not None and self.latency != "auto" and not (
                 isinstance(self.latency, (int, float)) and math.isfinite(self.latency) and 0 <= self.latency < 1.0):
             raise ValueError(f"latency must be 'auto' or seconds in [0, 1), got {self.latency!r}")
+        if not (isinstance(self.hfov_deg, (int, float)) and 1 <= self.hfov_deg <= 179):
+            raise ValueError(f"hfov_deg must be degrees in [1, 179], got {self.hfov_deg!r}")
+        self.target_config()  # validates coast/lost timeouts and the speed bound
+
+    def target_config(self) -> TargetConfig:
+        return TargetConfig(coast_timeout_s=min(self.coast_timeout_s, self.lost_timeout_s),
+                            lost_timeout_s=self.lost_timeout_s, max_target_speed_m_s=self.max_target_speed_m_s)
 
     @property
     def replay(self) -> bool:
         return self.mav is not None and str(self.mav).lower().endswith(".tlog")
+
+
+class StartupError(RuntimeError):
+    """The detector or the tracker could not be made (bad model file, bad tracker config)."""
 
 
 @dataclass
@@ -151,7 +179,13 @@ class RunStats:
 class Companion:
     """Owns one run: sources, detector, tracker, MAVLink, outputs (see the module docstring)."""
 
-    def __init__(self, config: AppConfig, camera: CameraModel, source, detector, link=None) -> None:
+    def __init__(self, config: AppConfig, camera: CameraModel, source, detector, link=None, *,
+                 load_in_background: bool = False) -> None:
+        """``detector``: the detector, or with ``load_in_background`` a zero-argument callable
+        making it. In that mode the heavy start-up work (the detector's model, the tracker's
+        motion models) runs in a thread at the start of :meth:`run` while the MAVLink side already
+        serves (heartbeats, CAMERA_INFORMATION, ACKs: a ground station discovers the camera at
+        once), and a file played live starts only when the pipeline is ready."""
         from mav.camera_protocol import (VIDEO_STREAM_MSG_IDS, CameraIdentity, CameraReporter, MessageSchedule,
                                          ReportRates)
         from mav.commands import CommandConfig, CommandHandler
@@ -163,22 +197,42 @@ class Companion:
         self.source = source
         self.detector = detector
         self.link = link
+        # Without camera.yaml the camera is assumed (app_cli.assumed_camera): its mount is unknown,
+        # so telemetry can neither compensate camera motion nor geolocate, and following is off.
+        self.geometry = config.camera is not None
         self.latency, auto_latency = self._latency()
-        tracker_cfg = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
-        self.tracker = Tracker(tracker_cfg)
+        self._tracker_config = load_tracker_config(config.tracker_config, frame_rate=_fps(source) or None)
+        self._detector_factory = detector if load_in_background else None
+        self.tracker = None if load_in_background else Tracker(self._tracker_config)
+        if load_in_background:
+            detector = self.detector = None
         tel = config.telemetry or TelemetryConfig()
+        if not config.replay:
+            # frames are stamped on this computer's clock: an autopilot UNIX clock that disagrees
+            # with it (no GPS time yet, boot-relative, a log played as a live link) is mapped on
+            # the receive clock (mav.timesync, frames_on_receive_clock)
+            tel = replace(tel, time=replace(tel.time, frames_on_receive_clock=True))
         self.store = TelemetryStore(replace(tel, autopilot=tuple(config.autopilot), gimbal=tuple(config.gimbal)))
-        self.cmc = make_cmc_source(config.cmc, pose_provider=self.store.pose_at, camera=camera, latency_s=self.latency)
+        self.poses = PoseOnce(self.store.pose_at)
+        cmc_name = config.cmc
+        if not self.geometry and cmc_name == "auto":
+            cmc_name = "image"
+        self.cmc = make_cmc_source(cmc_name, pose_provider=self.poses if self.geometry else None, camera=camera,
+                                   latency_s=self.latency)
+        self.pipeline = FramePipeline(self.tracker, camera, self.cmc, detector=detector,
+                                      poses=self.poses if self.geometry else None, latency_s=self.latency,
+                                      global_position=self._global_position)
         self.latency_estimator = None
         self._latency_adopted = False
         self._latency_queue: deque = deque(maxlen=64)  # frames waiting for telemetry newer than them
-        if auto_latency:
+        if auto_latency and self.geometry:
             from dmtrack.geometry.latency import LatencyEstimator
 
             self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
         self.stream_config, video_info = self._stream_settings()
         self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
-                                       resolution=(camera.width, camera.height), video_stream=video_info is not None)
+                                       resolution=(camera.width, camera.height), heartbeat_type=config.heartbeat_type,
+                                       video_stream=video_info is not None)
         self.reporter = CameraReporter(self.identity, video_stream=video_info)
         rates = ReportRates(image_status_hz=config.status_hz)
         self.schedule = MessageSchedule(rates.intervals())
@@ -188,35 +242,52 @@ class Companion:
 
             self.signing = Signing(SigningConfig(key_path=config.signing_key))
         self.commands = CommandHandler(
-            CommandConfig(sysid=config.sysid, compid=config.compid,
+            CommandConfig(sysid=config.sysid, compid=config.compid, autopilot=tuple(config.autopilot),
                           allowed_senders=parse_senders(config.allowed_senders),
                           require_signed=config.require_signing,
                           requestable=CommandConfig().requestable + (VIDEO_STREAM_MSG_IDS if video_info else ())),
             schedule=self.schedule, resolver=self._resolve, signing=self.signing,
         )
-        self.selection = TargetSelection(lost_timeout_s=config.lost_timeout_s)
-        self.follow_encoder = FollowEncoder(FollowConfig(autopilot_sysid=config.autopilot[0],
-                                                         autopilot_compid=config.autopilot[1],
-                                                         beacon_sysid=config.beacon_sysid))
-        # Gimbal following needs an armed vehicle in any mode; vehicle following GUIDED (4) or FOLLOW (23).
-        self.gate = SafetyGate(SafetyConfig(allowed_modes=None if config.follow == "gimbal" else (4, 23),
-                                            require_armed=True, target_lost_timeout_s=1.0))
+        self.target = Target(config.target_config(), fps=_fps(source) or 30.0)
+        from mav.camera_protocol import OperatorNotices
+        from mav.follow import FollowSession
+
+        fs = config.follow_settings or FollowSettings()
+        self.follow_settings = fs
+        self.follow_encoder = FollowEncoder(FollowConfig(
+            sysid=config.sysid, compid=config.compid, autopilot_sysid=config.autopilot[0],
+            autopilot_compid=config.autopilot[1], beacon_sysid=config.beacon_sysid,
+            max_gimbal_rate_rad_s=math.radians(fs.gimbal.max_rate_deg_s), max_speed_xy_m_s=fs.vehicle.max_speed,
+            max_speed_z_m_s=fs.max_speed_z_m_s, stream_hz=fs.stream_hz))
+        self.follower = FollowSession(self.follow_encoder, self._send_follow, self._statustext)
+        self.gimbal_controller = GimbalController(fs.gimbal)
+        self.notices = OperatorNotices(self._statustext)
+        # Gimbal following needs an armed vehicle in any mode; vehicle following one of the profile's modes.
+        # The target's own coast / lost timers decide whether it may be followed (GateInputs.target_state).
+        safety = config.safety or SafetyConfig()
+        if config.follow == "gimbal" and safety.allowed_modes == "profile":
+            safety = replace(safety, allowed_modes=None)
+        self.gate = SafetyGate(safety)
+        self._follow_suspended = False   # a ground station took the gimbal: until the next selection
         self.stats = RunStats()
-        self._tracks: list[Track] = []
-        self._lost: list[Track] = []
-        self._frame_index = 0
+        self._result = FrameResult(0, None, [], [])
         self._image_size = (camera.width, camera.height)
         self._vehicle_hb = None
-        self._last_seen_target: float | None = None
-        self._last_geo: tuple[float, np.ndarray] | None = None
-        self._target_vel = np.full(3, np.nan)
         self._pending_msg = None
+        self._now = 0.0
         self._last_timesync = -math.inf
         self._tlog = None
         self._tracks_out = None
+        self._target_out = None
         self._video_out = None
         self._stream_out = None
         self._out = Path(config.out) if config.out else None
+        if not self.geometry and config.follow != "off":
+            log.warning("follow %s: off until a camera.yaml gives the camera's mount (--camera)", config.follow)
+
+    @property
+    def _frame_index(self) -> int:
+        return self._result.index
 
     # -- setup ------------------------------------------------------------------------------------
     def _stream_settings(self):
@@ -296,13 +367,12 @@ class Companion:
         log.info("frame %d: capture latency %.1f ms (%s%s)", frame_index, 1000 * value,
                  "" if est.observable else "provisional, ", est.describe())
         self.latency = float(value)
-        for source in (self.cmc, getattr(self.cmc, "telemetry", None)):
-            if source is not None and hasattr(source, "latency_s"):
-                source.latency_s = self.latency
+        self.pipeline.set_latency(self.latency)
 
     def _open_outputs(self) -> None:
         from dmtrack.formats.mot import MotResultWriter
 
+        from companion.outputs.target_log import TargetLog
         from companion.outputs.tlog import TlogWriter
 
         if self._out is None:
@@ -310,6 +380,7 @@ class Companion:
         self._out.mkdir(parents=True, exist_ok=True)
         self._tlog = TlogWriter(self._out / "companion.tlog")
         self._tracks_out = MotResultWriter(self._out / "tracks.txt")
+        self._target_out = TargetLog(self._out / "target.csv")
         if self.config.annotate:
             from companion.outputs.annotate import AnnotatedVideoWriter
 
@@ -321,19 +392,47 @@ class Companion:
 
             self._stream_out = VideoStream(self.stream_config, self._image_size, self.reporter.video_stream.framerate,
                                            sdp_path=None if self._out is None else self._out / "stream.sdp",
-                                           log_path=None if self._out is None else self._out / "stream_frames.csv")
+                                           log_path=None if self._out is None else self._out / "stream_frames.csv",
+                                           block=self.config.replay)  # a replay's stream has every frame
 
     # -- the loop ---------------------------------------------------------------------------------
+    def _load(self) -> None:
+        """The heavy start-up work in a thread, MAVLink served meanwhile (see __init__)."""
+        import threading
+
+        failure: list[BaseException] = []
+
+        def load():
+            try:
+                self.detector = self.pipeline.detector = self._detector_factory()
+                self.tracker = self.pipeline.tracker = Tracker(self._tracker_config)
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+                failure.append(exc)
+
+        worker = threading.Thread(target=load, name="companion-startup", daemon=True)
+        t0 = time.monotonic()
+        worker.start()
+        while worker.is_alive():
+            now = time.time()
+            self._pump(now)
+            self._send_due(now)
+            worker.join(0.05)
+        if failure:
+            raise StartupError(str(failure[0])) from failure[0]
+        log.info("start-up: detector and tracker ready in %.1f s", time.monotonic() - t0)
+
     def run(self) -> dict:
         """Process the whole source (or max_frames); returns the run summary."""
         self._open_outputs()
         self._open_stream()
-        if getattr(self.source, "started", True) is False:   # a file played live starts now (app_cli.open_pipeline)
-            self.source.start()
         started = time.perf_counter()
         wall0 = time.monotonic()
         first_frame_time = None
         try:
+            if self.tracker is None:
+                self._load()
+            if getattr(self.source, "started", True) is False:
+                self.source.start()
             while self.config.max_frames is None or self.stats.frames < self.config.max_frames:
                 frame = self._next_frame()
                 if frame is None:
@@ -346,6 +445,8 @@ class Companion:
                     first_frame_time = frame.time
                 self.process(frame, now=frame.time if self.config.replay else time.time(), arrived=arrived)
         finally:
+            self._now = self._clock_now()
+            self.follower.stop("shutdown", self._now, self._vehicle_hb, self._boot_ms(self._now))
             self.stats.wall_s = time.perf_counter() - started
             if self._stream_out is not None:
                 self._stream_out.close()   # flushed first: the summary counts every frame it sent
@@ -361,41 +462,44 @@ class Companion:
                     return frame
                 self._pump(time.time())  # keep MAVLink served while the camera is silent
                 self._send_due(time.time())
+                self.follower.tick(time.time(), self._vehicle_hb, self._boot_ms(time.time()))
         return self.source.read()
 
     def process(self, frame, now: float, arrived: float | None = None) -> list[Track]:
         """One frame through the whole pipeline (module docstring, steps 1-7)."""
         arrived = time.perf_counter() if arrived is None else arrived
+        self._now = now
         self._pump(now)                                                          # 1
-        if (frame.width, frame.height) == self._image_size:
+        measurable = (frame.width, frame.height) == self._image_size
+        if measurable:
             self._update_latency(frame)
-            H, source = self.cmc.motion_for_frame(frame.index, frame.time, frame.gray)  # 2
-            dets = self.detector.detect(frame, camera_motion=H)                      # 3
-            if self.camera.has_distortion and len(dets) and getattr(self.detector, "pixels", "image") == "image":
-                dets = _undistort(dets, self.camera)  # tracking and geometry work in undistorted pixels
         else:
             # A frame of another size cannot be measured against this camera model: it counts as a
-            # frame in which nothing was seen, so tracks coast (and the selection goes COASTING,
-            # then IDLE) while heartbeats and reports go on.
+            # frame in which nothing was seen, so tracks coast (and the target goes COASTING, then
+            # ERROR) while heartbeats and reports go on.
             self._wrong_size(frame)
-            H, source, dets = None, "none", Detections.empty()
-        self.stats.cmc_sources[source] += 1
-        self.stats.detections += len(dets)
-        self._tracks = self.tracker.update(dets, frame_time=frame.time, camera_motion=H)  # 4
-        self._lost = self.tracker.lost_tracks()
-        self._frame_index = frame.index
-        status = self.selection.status(self._tracks, self._lost, now)            # 5
-        report, fix = self._report(status, frame.time)
+        result = self.pipeline.step(frame.index, frame.time, frame=frame, measurable=measurable)   # 2-4
+        self._result = result
+        self.stats.cmc_sources[result.cmc_source] += 1
+        self.stats.detections += result.detections
+        locate = self.pipeline.locate(result) if self.geometry else None
+        status = self.target.update(result.tracks, result.lost, now, camera_motion=result.camera_motion,
+                                    locate=locate)                               # 5
+        if status.reacquired:
+            self.stats.selection_events.append({"time": now, "frame": frame.index, "event": "reacquired",
+                                                "selected": self.target.selected_id})
+        report = self._report(status)
         self._send_due(now, report)
-        self._follow(status, fix, now)                                           # 6
+        self._follow(status, now)                                                # 6
         self._write_outputs(frame, status, time.time() - (time.perf_counter() - arrived))  # 7
-        self.stats.frames += (frame.width, frame.height) == self._image_size  # others count as dropped
+        self.stats.frames += measurable  # others count as dropped
         self.stats.latency_ms.append(1000 * (time.perf_counter() - arrived))
-        return self._tracks
+        return result.tracks
 
     # -- MAVLink in -------------------------------------------------------------------------------
     def _pump(self, now: float) -> None:
         """Handle the messages due by `now`: all available (live) or those recorded up to now (replay)."""
+        self._now = now
         if self.link is None:
             return
         if self.signing is not None and self.link.mav is not None:
@@ -419,10 +523,19 @@ class Companion:
             return
         self.store.handle(msg)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.config.follow != "off":
+            from mav.follow import gimbal_takeover
+
+            who = gimbal_takeover(msg, (self.config.sysid, self.config.compid), tuple(self.config.autopilot))
+            if who is not None and (self.follower.gimbal_started or self.follower.vehicle_started):
+                self._follow_suspended = True    # until the operator selects again
+                self.follower.stop(f"gimbal taken by {who}", now, self._vehicle_hb, self._boot_ms(now), gimbal_taken=True)
+                self.gimbal_controller.reset()
         if mtype == "HEARTBEAT" and src == tuple(self.config.autopilot):
             from mav.follow import VehicleHeartbeat
 
             self._vehicle_hb = VehicleHeartbeat.from_msg(msg, now)
+            self.commands.handle(msg, now)   # the autopilot first heard: CAMERA_INFORMATION is pushed
         elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
             for out in self.commands.handle(msg, now):
                 self._send(out, now)
@@ -433,63 +546,50 @@ class Companion:
         from mav.commands import Stop
 
         if isinstance(event, Stop):
-            self.selection.release("stopped by the operator")
+            self.target.release("stopped by the operator")
+            self.follower.stop("stopped by the operator", now, self._vehicle_hb, self._boot_ms(now))
+            self.gimbal_controller.reset()
             self.stats.selection_events.append({"time": now, "frame": self._frame_index, "event": "stop"})
 
     def _resolve(self, select):
-        """CommandHandler resolver: a selection against the tracks of the latest frame."""
+        """CommandHandler resolver: a selection against the tracks of the latest frame, matched
+        in the displayed image (the space of the ground station's click)."""
         from mav.commands import Reason, Resolution
 
         if self._frame_index == 0:
             return Resolution.FAILED, Reason.NOT_READY
-        tracks = self._tracks + self._lost
-        w, h = self._image_size
-        if select.kind == "point":
-            chosen = self.selection.select_point(tracks, select.x, select.y, select.radius, w, h)
-        elif select.kind == "rect":
-            chosen = self.selection.select_rect(tracks, select.x1, select.y1, select.x2, select.y2, w, h)
-        else:
-            chosen = self.selection.select_id(tracks, int(select.track_id))
+        r = self._result
+        tracks = r.tracks + r.lost
+        chosen = self.target.select(select, tracks, [r.display[t.track_id] for t in tracks], self._image_size,
+                                    now=self._now)
         self.stats.selection_events.append({"frame": self._frame_index, "event": select.kind,
                                             "selected": chosen})
         if chosen is None:
             return Resolution.NOTHING_THERE, Reason.NOTHING_THERE
+        self._follow_suspended = False
         log.info("frame %d: target %d selected by %s", self._frame_index, chosen, select.kind)
         return Resolution.SELECTED
 
     # -- MAVLink out ------------------------------------------------------------------------------
-    def _report(self, status, frame_time: float):
-        """TargetReport (with its geolocation) for the selected target, and the ground fix."""
+    def _report(self, status: TargetStatus):
+        """TargetReport (with its geolocation) for the selected target; None when IDLE."""
         from mav.camera_protocol import GeoFix, TargetReport
 
         if status.state == TargetState.IDLE:
-            return None, None
-        t = status.track
-        if status.state == TargetState.TRACKING:
-            self._last_seen_target = frame_time
-        fix, geo = self._geolocate(t, frame_time), None
+            return None
+        if status.track is None:   # ERROR: lost, searching
+            return TargetReport(self.target.selected_id or 0, (math.nan,) * 4, self._image_size, state="error")
+        fix, geo = status.fix, None
         if fix is not None and self.store.home is not None:
             lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
             geo = GeoFix(float(lat), float(lon), float(alt), h_acc_m=fix.h_accuracy,
-                         vel_ned=tuple(float(v) for v in self._target_vel), dist_m=fix.slant_range)
-        xyxy = _distort_box(t.xyxy, self.camera)
-        report = TargetReport(t.track_id, tuple(float(v) for v in xyxy), self._image_size,
-                              state=status.state.value, geo=geo)
-        return report, fix
-
-    def _geolocate(self, track: Track, frame_time: float):
-        pose = self.store.pose_at(frame_time - self.latency)
-        if pose is None or pose.position_ned is None or not pose.height_agl:
-            return None
-        position = self._global_position(pose)
-        fix = geolocate_box(self.camera, track.xyxy, position, pose.camera_rotation(self.camera), pose.height_agl,
-                            pixel_sigma=float(max(np.mean(track.sigma), 1.0)))
-        if fix is not None:  # target velocity: smoothed finite difference of the fixes
-            if self._last_geo is not None and frame_time > self._last_geo[0]:
-                v = (fix.position_ned - self._last_geo[1]) / (frame_time - self._last_geo[0])
-                self._target_vel = v if not np.all(np.isfinite(self._target_vel)) else 0.8 * self._target_vel + 0.2 * v
-            self._last_geo = (frame_time, fix.position_ned)
-        return fix
+                         vel_ned=tuple(float(v) for v in status.velocity), dist_m=fix.slant_range)
+        t = status.track
+        xyxy = self._result.display.get(t.track_id)
+        if xyxy is None:   # the target's own prediction, after the tracker dropped its id
+            xyxy = self.pipeline.display_box(t.xyxy)
+        return TargetReport(t.track_id, tuple(float(v) for v in xyxy), self._image_size,
+                            state=status.state.value, geo=geo)
 
     def _global_position(self, pose) -> np.ndarray:
         """The vehicle position in NED around the store's home (its first global fix), where the
@@ -512,10 +612,11 @@ class Companion:
         due = self.schedule.due(now)
         if not due:
             return
-        sel = self.selection.selected_id
-        entries = [TrackEntry(t.track_id, tuple(float(v) for v in _distort_box(t.xyxy, self.camera)), t.score,
+        sel = self.target.selected_id
+        r = self._result
+        entries = [TrackEntry(t.track_id, tuple(float(v) for v in r.display[t.track_id]), t.score,
                               "tracking" if t.state == TrackState.TRACKED else "coasting", t.track_id == sel)
-                   for t in self._tracks + self._lost]
+                   for t in r.tracks + r.lost]
         msgs = self.reporter.messages_for(due, report=report, tracks=entries, frame=self._frame_index,
                                           time_usec=int(now * 1e6), time_boot_ms=int(now * 1000) & 0xFFFFFFFF)
         for m in msgs:
@@ -534,57 +635,92 @@ class Companion:
             self._tlog.write(now, buf)
         self.stats.messages_sent[msg.get_type()] += 1
 
+    def _send_follow(self, msg, as_ids) -> None:
+        """FollowSession's way out: on the link and into companion.tlog at the current run time."""
+        self._send(msg, self._now, as_ids=as_ids)
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._send(self.reporter.statustext(severity, text), self._now)
+
+    def _clock_now(self) -> float:
+        return self._now if self.config.replay else time.time()
+
+    @staticmethod
+    def _boot_ms(now: float) -> int:
+        return int(now * 1000) & 0xFFFFFFFF
+
     def _encoder(self, as_ids):
         if as_ids:
             return self.follow_encoder.beacon_mav
         return self.reporter.mav
 
     # -- following --------------------------------------------------------------------------------
-    def _follow(self, status, fix, now: float) -> None:
+    def _follow(self, status: TargetStatus, now: float) -> None:
+        """Step 6: the gate decides; FollowSession sends (and stops) what the profile's mode takes."""
         from mav.follow import FollowBeacon, GateInputs, GimbalRateCommand, VelocitySetpoint
 
-        if self.config.follow == "off":
+        if self.config.follow == "off" or not self.geometry:
             return
+        follower = self.follower
         last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
         link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
-        seen = self._last_seen_target if status.state != TargetState.IDLE else None
-        decision = self.gate.check(GateInputs(self.config.follow != "off", link_ok, self._vehicle_hb,
-                                              last_att, seen), now)
+        decision = self.gate.check(GateInputs(not self._follow_suspended, link_ok, self._vehicle_hb,
+                                              last_att, status.state.value), now)
         self.stats.follow[decision.reason.name] += 1
-        if not decision.allowed:
+        boot_ms = self._boot_ms(now)
+        if not follower.apply(decision, now, self._vehicle_hb, boot_ms):
+            self.gimbal_controller.reset()
             return
-        t = status.track
+        t, fix = status.track, status.fix
         if self.config.follow == "gimbal":
-            centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
             c = self.camera
-            pitch_rate, yaw_rate = gimbal_rates(centre, c.fx, c.fy, c.cx, c.cy, GimbalFollowConfig())
-            self._send(self.follow_encoder.gimbal(GimbalRateCommand(pitch_rate, yaw_rate)), now)
+            pose = self._result.pose
+            stamps = [v for v in (last_att, self.store.gimbal.last_time()) if v is not None]
+            age = now - min(stamps) if stamps else math.inf   # the older of vehicle and gimbal attitude
+            if pose is None or age > self.follow_settings.gimbal.max_pose_age_s:
+                follower.hold(now, boot_ms)             # no motor command from a stale pose
+                self.gimbal_controller.reset()
+                return
+            centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
+            pitch_rate, yaw_rate = self.gimbal_controller.rates(centre, c.fx, c.fy, c.cx, c.cy,
+                                                                pose.camera_rotation(c), now)
+            follower.gimbal(GimbalRateCommand(pitch_rate, yaw_rate), now)
         elif fix is not None and self.store.home is not None:
-            pose = self.store.pose_at(now - self.latency)
-            lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
-            vel = tuple(float(v) if np.isfinite(v) else math.nan for v in self._target_vel)
-            boot_ms = int(now * 1000) & 0xFFFFFFFF
-            beacon = FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel, time_boot_ms=boot_ms)
-            self._send(self.follow_encoder.follow_target(beacon), now,
-                       as_ids=(self.config.beacon_sysid, self.follow_encoder.config.beacon_compid))
-            if pose is not None and pose.position_ned is not None and np.all(np.isfinite(self._target_vel)):
-                v = follow_velocity(fix.position_ned, self._target_vel, self._global_position(pose), VehicleFollowConfig())
-                self._send(self.follow_encoder.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms)), now)
+            vel = np.asarray(status.velocity, float)     # the target's filter: reset on every selection, bounded
+            if decision.output == "beacon":            # the autopilot flies to the beacon itself
+                lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
+                vel_ned = tuple(float(v) if np.isfinite(v) else math.nan for v in vel)
+                follower.beacon(FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel_ned, time_boot_ms=boot_ms), now)
+                return
+            pose = self._result.pose
+            if pose is not None and pose.position_ned is not None and np.all(np.isfinite(vel)):
+                v = follow_velocity(fix.position_ned, vel, self._global_position(pose), self.follow_settings.vehicle)
+                follower.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms), now)
 
     # -- outputs ----------------------------------------------------------------------------------
-    def _write_outputs(self, frame, status, arrived_wall: float | None = None) -> None:
+    def _write_outputs(self, frame, status: TargetStatus, arrived_wall: float | None = None) -> None:
+        r = self._result
         if self._tracks_out is not None:
-            self._tracks_out.write_frame(frame.index, [_distorted(t, self.camera) for t in self._tracks])
+            self._tracks_out.write_frame(frame.index, [r.displayed(t) for t in r.tracks])
+        if self._target_out is not None:
+            t = status.track
+            box = None if t is None else self._result.display.get(t.track_id)
+            if t is not None and box is None:
+                box = self.pipeline.display_box(t.xyxy)
+            self._target_out.write(frame.index, frame.time, status.state.value,
+                                   None if t is None else t.track_id, box, status.reacquired)
         if (self._video_out is not None or self._stream_out is not None) and (frame.width, frame.height) == self._image_size:
-            text = f"frame {frame.index}  tracks {len(self._tracks)}  target: {status.state.value}"
+            text = f"frame {frame.index}  tracks {len(r.tracks)}  target: {status.state.value}"
             if status.track is not None:
                 text += f" #{status.track.track_id}"
-            tracks = [_distorted(t, self.camera) for t in self._tracks]
-            lost = [_distorted(t, self.camera) for t in self._lost]
+            if self.target.reacquisitions:
+                text += f"  re-acquired x{self.target.reacquisitions}"
+            tracks = [r.displayed(t) for t in r.tracks]
+            lost = [r.displayed(t) for t in r.lost]
             if self._video_out is not None:
-                self._video_out.write(frame.image, tracks, lost, self.selection.selected_id, text)
-            if self._stream_out is not None:  # never blocks: the stream's own thread draws and encodes
-                self._stream_out.submit(frame.index, frame.image, tracks, lost, self.selection.selected_id, text,
+                self._video_out.write(frame.image, tracks, lost, self.target.selected_id, text)
+            if self._stream_out is not None:  # live: never blocks; the stream's own thread draws and encodes
+                self._stream_out.submit(frame.index, frame.image, tracks, lost, self.target.selected_id, text,
                                         t_frame=arrived_wall)
 
     def summary(self) -> dict:
@@ -602,14 +738,16 @@ class Companion:
             "latency_ms": {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
                            "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
             "detections": s.detections,
-            "tracks_created": self.tracker.tracks_created,
-            "dropped_detections": self.tracker.dropped_detections,
+            "tracks_created": self.tracker.tracks_created if self.tracker else 0,
+            "dropped_detections": self.tracker.dropped_detections if self.tracker else 0,
             "capture_latency_s": self.latency,
             "latency_estimate": None if self.latency_estimator is None else self.latency_estimator.summary(),
             "cmc_sources": dict(s.cmc_sources),
             "detector_errors": int(getattr(self.detector, "errors", 0) or 0),
             "commands": self.commands.summary(),
             "selection_events": s.selection_events,
+            "reacquisitions": self.target.reacquisitions,
+            "camera_assumed": not self.geometry,
             "follow": dict(s.follow),
             "messages_sent": dict(s.messages_sent),
             "messages_received": s.messages_received,
@@ -619,7 +757,7 @@ class Companion:
         }
 
     def _close_outputs(self, summary: dict) -> None:
-        for out in (self._tracks_out, self._video_out, self._tlog):
+        for out in (self._tracks_out, self._target_out, self._video_out, self._tlog):  # the stream: closed in run()
             if out is not None:
                 try:
                     out.close()
@@ -668,25 +806,3 @@ def _series_offset(glob, local, t: float, max_gap_s: float = 1.0) -> np.ndarray 
 
 def _fps(source) -> float:
     return float(getattr(getattr(source, "source", source), "fps", 0.0) or 0.0)
-
-
-def _undistort(dets, camera: CameraModel):
-    from dmtrack.types import Detections
-
-    corners = dets.xyxy.reshape(-1, 2)
-    und = camera.undistort_pixels(corners).reshape(-1, 4)
-    return Detections(und, dets.scores, dets.classes)
-
-
-def _distort_box(xyxy: np.ndarray, camera: CameraModel) -> np.ndarray:
-    if not camera.has_distortion:
-        return np.asarray(xyxy, float)
-    return camera.distort_pixels(np.asarray(xyxy, float).reshape(2, 2)).reshape(4)
-
-
-def _distorted(track: Track, camera: CameraModel) -> Track:
-    if not camera.has_distortion:
-        return track
-    from dataclasses import replace
-
-    return replace(track, xyxy=_distort_box(track.xyxy, camera))

@@ -7,8 +7,15 @@ app sends them with ``MavLink.send(msg)`` (the link's source ids must be the cam
 Messages (pymavlink 2.4.50 ``common.xml``, MAVLink 2)
 -----------------------------------------------------
 HEARTBEAT (0)
-    ``type`` MAV_TYPE_CAMERA (30), ``autopilot`` MAV_AUTOPILOT_INVALID (8), ``base_mode`` 0,
-    ``system_status`` MAV_STATE_ACTIVE, 1 Hz by default.
+    ``type`` from ``CameraIdentity.heartbeat_type`` (:data:`HEARTBEAT_TYPES`): MAV_TYPE_CAMERA (30) by
+    default, which ArduPilot's camera backend looks for (AP_Camera_MAVLinkCamV2::find_camera:
+    ``find_by_mavtype_and_compid(MAV_TYPE_CAMERA, MAV_COMP_ID_CAMERA + instance, sysid)``), or
+    MAV_TYPE_ONBOARD_CONTROLLER (18), which AP_Camera_Tracking::set_tracking looks for before it
+    forwards a ground station's track commands to ``CAMx_TRK_SYSID`` / ``CAMx_TRK_COMPID``.
+    ArduPilot's route table keeps the type of the first HEARTBEAT a component sends
+    (MAVLink_routing::learn_route sets ``mavtype`` only while it is 0), so one component has one
+    type: choose the one the autopilot's configuration looks for. ``autopilot``
+    MAV_AUTOPILOT_INVALID (8), ``base_mode`` 0, ``system_status`` MAV_STATE_ACTIVE, 1 Hz by default.
 CAMERA_INFORMATION (259)
     ``flags`` CAMERA_CAP_FLAGS_HAS_TRACKING_POINT (512) | HAS_TRACKING_RECTANGLE (1024) |
     HAS_TRACKING_GEO_STATUS (2048) (+ CAPTURE_VIDEO (1) / HAS_VIDEO_STREAM (256) when configured),
@@ -74,8 +81,8 @@ log = logging.getLogger(__name__)
 __all__ = [
     "GeoFix", "TargetReport", "TrackEntry", "CameraIdentity", "ReportRates", "MessageSchedule",
     "CameraReporter", "decode_track_list", "pack", "TRACK_LIST_MSG_ID", "TRACK_LIST_NAME",
-    "TRACK_FIELDS", "TRACKS_PER_MESSAGE", "FLAG_SELECTED", "TRACKING_STATES", "VideoStreamInfo",
-    "VIDEO_STREAM_MSG_IDS",
+    "TRACK_FIELDS", "TRACKS_PER_MESSAGE", "FLAG_SELECTED", "TRACKING_STATES", "BUILDERS", "REQUESTABLE",
+    "HEARTBEAT_TYPES", "VideoStreamInfo", "VIDEO_STREAM_MSG_IDS", "OperatorNotices",
 ]
 
 NAN = float("nan")
@@ -99,6 +106,9 @@ ACTIVE = mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE
 COASTING = mavlink.CAMERA_TRACKING_STATUS_FLAGS_COASTING
 IDLE = mavlink.CAMERA_TRACKING_STATUS_FLAGS_IDLE
 ERROR = mavlink.CAMERA_TRACKING_STATUS_FLAGS_ERROR
+
+#: CameraIdentity.heartbeat_type -> HEARTBEAT.type (module docstring: which one ArduPilot looks for)
+HEARTBEAT_TYPES = {"camera": mavlink.MAV_TYPE_CAMERA, "onboard_controller": mavlink.MAV_TYPE_ONBOARD_CONTROLLER}
 
 #: TargetReport.state -> CAMERA_TRACKING_STATUS_FLAGS value
 TRACKING_STATES = {"idle": IDLE, "tracking": ACTIVE, "coasting": ACTIVE | COASTING, "error": ERROR}
@@ -208,6 +218,7 @@ class CameraIdentity:
     capture_video        bool    adds CAMERA_CAP_FLAGS_CAPTURE_VIDEO
     video_stream         bool    adds CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
     cam_definition_uri   str     ≤ 140 bytes, '' = none
+    heartbeat_type       str     'camera' | 'onboard_controller' (HEARTBEAT_TYPES; module docstring)
     """
 
     sysid: int = 1
@@ -221,8 +232,11 @@ class CameraIdentity:
     capture_video: bool = False
     video_stream: bool = False
     cam_definition_uri: str = ""
+    heartbeat_type: str = "camera"
 
     def __post_init__(self) -> None:
+        if self.heartbeat_type not in HEARTBEAT_TYPES:
+            raise ValueError(f"CameraIdentity.heartbeat_type: {self.heartbeat_type!r} is not one of {', '.join(HEARTBEAT_TYPES)}")
         if not 1 <= int(self.sysid) <= 255:
             raise ValueError(f"CameraIdentity.sysid must be 1..255, got {self.sysid}")
         if not 1 <= int(self.compid) <= 255:
@@ -444,8 +458,19 @@ class CameraReporter:
     # -- identity ---------------------------------------------------------------------------------
     def heartbeat(self, system_status: int = mavlink.MAV_STATE_ACTIVE):
         return self.mav.heartbeat_encode(
-            mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, system_status,
+            HEARTBEAT_TYPES[self.identity.heartbeat_type], mavlink.MAV_AUTOPILOT_INVALID, 0, 0, system_status,
         )
+
+    def statustext(self, severity: int, text: str):
+        """STATUSTEXT for the operator's screen: ``text`` UTF-8, cut to the field's 50 bytes."""
+        raw = text.encode()[:50]
+        while raw:                       # do not cut a multi-byte character in two
+            try:
+                raw.decode()
+                break
+            except UnicodeDecodeError:
+                raw = raw[:-1]
+        return self.mav.statustext_encode(int(severity), raw)
 
     def camera_information(self, time_boot_ms: int = 0):
         i = self.identity
@@ -557,27 +582,85 @@ class CameraReporter:
         time_usec: int = 0,
         time_boot_ms: int = 0,
     ) -> list:
-        """Build the messages a :meth:`MessageSchedule.due` list asks for (unknown ids are logged, skipped)."""
+        """Build the messages a :meth:`MessageSchedule.due` list asks for (unknown ids are logged, skipped).
+
+        One entry of :data:`BUILDERS` per message: adding a message the camera serves is one entry
+        (it then becomes requestable, :data:`REQUESTABLE`)."""
         out = []
         size = report.image_size if report is not None else self.identity.resolution
+        ctx = _Context(report, tracks, size, frame, time_usec, time_boot_ms)
         for mid in msg_ids:
-            if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-                out.append(self.heartbeat())
-            elif mid == mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION:
-                out.append(self.camera_information(time_boot_ms))
-            elif mid == mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_IMAGE_STATUS:
-                out.append(self.image_status(report))
-            elif mid == mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS:
-                out.append(self.geo_status(report))
-            elif mid == TRACK_LIST_MSG_ID:
-                out.extend(self.track_list(tracks, size, frame, time_usec))
-            elif mid == mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION and self.video_stream is not None:
-                out.append(self.video_stream_information(self.video_stream))
-            elif mid == mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_STATUS and self.video_stream is not None:
-                out.append(self.video_stream_status(self.video_stream))
-            else:
+            build = BUILDERS.get(mid)
+            built = build(self, ctx) if build is not None else None
+            if built is None:
                 log.debug("CameraReporter: no builder for message %d", mid)
+                continue
+            out.extend(built if isinstance(built, list) else [built])
         return out
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What the builders of one tick may use."""
+
+    report: TargetReport | None
+    tracks: Sequence[TrackEntry]
+    image_size: tuple[int, int]
+    frame: int
+    time_usec: int
+    time_boot_ms: int
+
+
+#: message id -> builder(reporter, context) -> message or list of messages
+BUILDERS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: lambda r, c: r.heartbeat(),
+    mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION: lambda r, c: r.camera_information(c.time_boot_ms),
+    mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_IMAGE_STATUS: lambda r, c: r.image_status(c.report),
+    mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS: lambda r, c: r.geo_status(c.report),
+    TRACK_LIST_MSG_ID: lambda r, c: r.track_list(c.tracks, c.image_size, c.frame, c.time_usec),
+    # served only while streaming (None otherwise: nothing is sent)
+    mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION:
+        lambda r, c: r.video_stream_information(r.video_stream) if r.video_stream is not None else None,
+    mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_STATUS:
+        lambda r, c: r.video_stream_status(r.video_stream) if r.video_stream is not None else None,
+}
+#: message ids MAV_CMD_REQUEST_MESSAGE may ask for: every message with a builder but HEARTBEAT and
+#: the video-stream ones, which the app adds while it streams (CommandConfig.requestable)
+REQUESTABLE = tuple(mid for mid in BUILDERS
+                    if mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT and mid not in VIDEO_STREAM_MSG_IDS)
+
+
+class OperatorNotices:
+    """STATUSTEXT on state changes, not every tick: ``notify(key, text, now)`` sends once per
+    ``key`` until ``clear(key)`` (the condition went away), and at most once per
+    ``min_interval_s`` per key even when it flaps. ``send(severity, text)`` puts it on the link.
+
+    Keys used by the app: 'target lost', 'telemetry stale', 'detector failing'
+    (FollowSession sends its own "follow stopped: <reason>" on each stop).
+    """
+
+    def __init__(self, send, min_interval_s: float = 5.0) -> None:
+        self._send = send
+        self.min_interval_s = float(min_interval_s)
+        self._active: set[str] = set()
+        self._last: dict[str, float] = {}
+        self.sent: list[tuple[float, str]] = []
+
+    def notify(self, key: str, text: str, now: float, severity: int = mavlink.MAV_SEVERITY_WARNING) -> bool:
+        if key in self._active:
+            return False
+        last = self._last.get(key)
+        if last is not None and 0.0 <= now - last < self.min_interval_s:
+            return False
+        self._active.add(key)
+        self._last[key] = now
+        log.warning("operator: %s", text)
+        self.sent.append((now, text))
+        self._send(severity, text)
+        return True
+
+    def clear(self, key: str) -> None:
+        self._active.discard(key)
 
 
 def pack(msg, mav=None) -> bytes:

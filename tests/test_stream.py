@@ -113,7 +113,7 @@ def test_overlay_and_width_option_reach_the_decoded_picture(tmp_path):
     assert (raw[:, :, 2] - raw[:, :, 1] < 40).all()
 
 
-def test_a_full_queue_drops_stream_frames_and_counts_them(tmp_path):
+def test_a_full_queue_drops_live_stream_frames_and_counts_them_a_replay_waits(tmp_path):
     port = free_port()
     stream = VideoStream(StreamConfig.parse(f"udp:127.0.0.1:{port}", queue_size=1), (640, 480), fps=30.0)
     image = scene(0, 640, 480)
@@ -122,6 +122,11 @@ def test_a_full_queue_drops_stream_frames_and_counts_them(tmp_path):
     s = stream.stats
     assert s.submitted == 60 and s.dropped == accepted.count(False) > 0
     assert s.sent + s.dropped == 60 and stream.summary()["dropped"] == s.dropped
+    # a replay's stream (block=True) waits for the encoder instead: every frame is sent
+    stream = VideoStream(StreamConfig.parse(f"udp:127.0.0.1:{port}", queue_size=1), (640, 480), fps=30.0, block=True)
+    assert all(stream.submit(i, image) for i in range(1, 61))
+    stream.close()
+    assert (stream.stats.sent, stream.stats.dropped) == (60, 0)
 
 
 def test_video_stream_information_and_status_as_qgc_reads_them():
