@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     p.add_argument("--recording", default=str(REC), help="recording folder (video.mp4, frames.csv, camera.yaml, det.txt)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--cmc", default="none", help="--cmc of both runs (default none: no telemetry in a video-only run)")
-    p.add_argument("--stream-width", type=int, default=0)
+    p.add_argument("--stream-width", type=int, default=640)
     p.add_argument("--json", help="write the per-run figures here")
     args = p.parse_args(argv)
     rec = Path(args.recording)
