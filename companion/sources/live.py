@@ -74,7 +74,8 @@ class LiveReader:
 
     @property
     def started(self) -> bool:
-        return self._thread.is_alive() or self._source_done
+        """The capture thread has been started (``start=False`` defers it to ``start()``)."""
+        return self._thread.ident is not None
 
     # -- capture thread ---------------------------------------------------------------------------
     def _run(self) -> None:
