@@ -15,6 +15,7 @@ Figures (per run, then the median over repeats):
   picture p50/p95  frame arrival (the sender's OUT/stream_frames.csv t_frame) → the receiver decoded
                    that picture (its wall time), matched by the frame index in the RTP timestamp
                    (pts / ticks); both ends on this machine's clock          target p95 ≤ 150 ms
+  sent p50/p95     frame arrival → its packets handed to the socket (the sender's part of it)
 
     nice -n 10 python bench/bench_stream.py --repeats 3
 """
@@ -57,10 +58,13 @@ def frame_figures(s: dict) -> dict:
             "report_p90_ms": s["latency_ms"]["p90"]}
 
 
-def picture_latency(out: Path, rx: RtpReceiver, ticks: int) -> np.ndarray:
+def picture_latency(out: Path, rx: RtpReceiver, ticks: int) -> tuple[np.ndarray, np.ndarray]:
+    """(frame arrival → decoded picture, frame arrival → its packets sent) in ms, per decoded picture."""
     with open(out / "stream_frames.csv") as f:
-        sent = {int(r["frame"]): float(r["t_frame"]) for r in csv.DictReader(f)}
-    return np.array([1000 * (t - sent[i]) for i, t in rx.indices(ticks) if i in sent])
+        sent = {int(r["frame"]): (float(r["t_frame"]), float(r["t_sent"])) for r in csv.DictReader(f)}
+    pairs = [(t - sent[i][0], sent[i][1] - sent[i][0]) for i, t in rx.indices(ticks) if i in sent]
+    lat = np.array(pairs).reshape(-1, 2) * 1000
+    return lat[:, 0], lat[:, 1]
 
 
 def main(argv=None) -> int:
@@ -84,11 +88,13 @@ def main(argv=None) -> int:
                                "--stream-width", str(args.stream_width)])
             pics = rx.stop()
             ticks = round(90000 / s["stream"]["fps"])
-            lat = picture_latency(out, rx, ticks)
+            lat, send_lat = picture_latency(out, rx, ticks)
             rows.append({"run": "stream", **frame_figures(s), "decoded_pct": 100.0 * len(pics) / max(s["frames"], 1),
                          "stream_dropped": s["stream"]["dropped"], "size": s["stream"]["size"],
                          "picture_p50_ms": float(np.percentile(lat, 50)) if lat.size else float("nan"),
-                         "picture_p95_ms": float(np.percentile(lat, 95)) if lat.size else float("nan")})
+                         "picture_p95_ms": float(np.percentile(lat, 95)) if lat.size else float("nan"),
+                         "sent_p50_ms": float(np.percentile(send_lat, 50)) if lat.size else float("nan"),
+                         "sent_p95_ms": float(np.percentile(send_lat, 95)) if lat.size else float("nan")})
             print(json.dumps(rows[-2]), json.dumps(rows[-1]), sep="\n", flush=True)
     med = {}
     for kind in ("base", "stream"):
@@ -99,7 +105,8 @@ def main(argv=None) -> int:
           f"(+{s['dropped_pct'] - b['dropped_pct']:.2f} points, target ≤ 1); report p90 {b['report_p90_ms']:.1f} | "
           f"{s['report_p90_ms']:.1f} ms (+{s['report_p90_ms'] - b['report_p90_ms']:.1f}, target ≤ 10); decoded "
           f"{s['decoded_pct']:.1f} % (target ≥ 95); frame → decoded picture p50 {s['picture_p50_ms']:.1f} ms, "
-          f"p95 {s['picture_p95_ms']:.1f} ms (target ≤ 150)")
+          f"p95 {s['picture_p95_ms']:.1f} ms (target ≤ 150), of which arrival → sent p50 {s['sent_p50_ms']:.1f} ms, "
+          f"p95 {s['sent_p95_ms']:.1f} ms")
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": rows, "median": med}, indent=2))
     return 0

@@ -156,7 +156,7 @@ def test_live_stream_matches_video_stream_information_and_status(tmp_path):
     sizes = {(p.width, p.height) for p in pics}
     steps = [b.pts - a.pts for a, b in zip(pics, pics[1:]) if a.pts is not None and b.pts is not None and b.pts > a.pts]
     # frames are dropped live (newest wins, full encoder queue): the pts steps are whole numbers of one
-    # frame's 90 kHz ticks (±1 tick of rounding each); the frame period is their approximate greatest
+    # frame's 90 kHz ticks (a little slack kept for rounding); the frame period is their approximate greatest
     # common divisor: the largest min(steps) / n that every step is a multiple of
     def fits(period):
         return all(abs(d - period * round(d / period)) <= 2 + 2 * d / period / 1000 for d in steps)

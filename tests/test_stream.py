@@ -70,10 +70,11 @@ def test_sdp_announces_h264_payload_96_on_the_port():
 
 
 def test_raw_frames_decode_at_the_stream_size_with_the_frame_index_in_the_rtp_timestamp(tmp_path):
+    """block=True (as in a replay) so that a loaded machine drops nothing: the drops have their own test."""
     port = free_port()
     rx = RtpReceiver(port, tmp_path).start()
     stream = VideoStream(StreamConfig.parse(f"udp:127.0.0.1:{port}", overlay=False), (320, 240), fps=25.0,
-                         sdp_path=tmp_path / "stream.sdp", log_path=tmp_path / "frames.csv")
+                         sdp_path=tmp_path / "stream.sdp", log_path=tmp_path / "frames.csv", block=True)
     assert stream.ticks == 3600                                   # 90000 / 25
     send(stream, 40, first=101, fps=25.0)
     pics = rx.stop()
@@ -94,7 +95,7 @@ def test_overlay_and_width_option_reach_the_decoded_picture(tmp_path):
     box at half its coordinates; --no-stream-overlay: the frames as they are."""
     port = free_port()
     rx = RtpReceiver(port, tmp_path, keep_last=True).start()
-    stream = VideoStream(StreamConfig.parse(f"udp:127.0.0.1:{port}", width=160), (320, 240), fps=30.0)
+    stream = VideoStream(StreamConfig.parse(f"udp:127.0.0.1:{port}", width=160), (320, 240), fps=30.0, block=True)
     send(stream, 20, tracks=[track(7, [100, 60, 200, 180])], selected=7)
     pics = rx.stop()
     img = rx.last_image.astype(int)
@@ -106,7 +107,8 @@ def test_overlay_and_width_option_reach_the_decoded_picture(tmp_path):
     # raw: no red anywhere
     port = free_port()
     rx = RtpReceiver(port, tmp_path, keep_last=True).start()
-    stream = VideoStream(StreamConfig.parse(f"udp:127.0.0.1:{port}", width=160, overlay=False), (320, 240), fps=30.0)
+    stream = VideoStream(StreamConfig.parse(f"udp:127.0.0.1:{port}", width=160, overlay=False), (320, 240), fps=30.0,
+                         block=True)
     send(stream, 20, tracks=[track(7, [100, 60, 200, 180])], selected=7)
     rx.stop()
     raw = rx.last_image.astype(int)

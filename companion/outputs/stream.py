@@ -183,7 +183,8 @@ class VideoStream:
         self.url = f"rtp://{'[' + c.host + ']' if ':' in c.host else c.host}:{c.port}?pkt_size={c.packet_size}"
         try:
             self._container = av.open(self.url, mode="w", format="rtp")
-            st = self._container.add_stream("libx264", rate=Fraction(self.fps).limit_denominator(1000))
+            # codec time base = one frame's ticks / 90 kHz: pts = index × ticks stays exact through it
+            st = self._container.add_stream("libx264", rate=Fraction(RTP_CLOCK_HZ, self.ticks))
         except Exception as exc:  # noqa: BLE001 - FFmpeg errors (no libx264, bad address) -> one clear error
             raise OSError(f"--stream udp:{c.host}:{c.port}: cannot open the RTP/H.264 output: {exc}") from None
         st.width, st.height = self.size
