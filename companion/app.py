@@ -128,7 +128,7 @@ class AppConfig:
     hfov_deg: float = 60.0
     stream: str | None = None
     stream_overlay: bool = True
-    stream_width: int = 0
+    stream_width: int = 640
     stream_bitrate: int = 2_000_000
     stream_gop: int = 15
     track_list_hz: float = 2.0
@@ -406,7 +406,8 @@ class Companion:
 
             self._stream_out = VideoStream(self.stream_config, self._image_size, self.reporter.video_stream.framerate,
                                            sdp_path=None if self._out is None else self._out / "stream.sdp",
-                                           log_path=None if self._out is None else self._out / "stream_frames.csv")
+                                           log_path=None if self._out is None else self._out / "stream_frames.csv",
+                                           block=self.config.replay)  # a replay's stream has every frame
 
     # -- the loop ---------------------------------------------------------------------------------
     def _load(self) -> None:
@@ -770,7 +771,7 @@ class Companion:
             lost = [r.displayed(t) for t in r.lost]
             if self._video_out is not None:
                 self._video_out.write(frame.image, tracks, lost, self.target.selected_id, text)
-            if self._stream_out is not None:  # never blocks: the stream's own thread draws and encodes
+            if self._stream_out is not None:  # live: never blocks; the stream's own thread draws and encodes
                 self._stream_out.submit(frame.index, frame.image, tracks, lost, self.target.selected_id, text,
                                         t_frame=arrived_wall)
 
@@ -808,7 +809,7 @@ class Companion:
         }
 
     def _close_outputs(self, summary: dict) -> None:
-        for out in (self._tracks_out, self._target_out, self._video_out, self._stream_out, self._tlog):
+        for out in (self._tracks_out, self._target_out, self._video_out, self._tlog):  # the stream: closed in run()
             if out is not None:
                 try:
                     out.close()

@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default off)")
     p.add_argument("--stream-overlay", action=argparse.BooleanOptionalAction, default=None,
                    help="draw the tracks on the stream (default on; --no-stream-overlay: the raw frames)")
-    p.add_argument("--stream-width", type=_int_in(16, 8192), help="stream width in pixels, the aspect kept (default: the camera's)")
+    p.add_argument("--stream-width", type=_int_in(16, 8192), help="largest stream width in pixels: wider cameras are scaled down, the aspect kept (default 640)")
     p.add_argument("--stream-bitrate", type=_int_in(10_000, None), help="stream bits/s (default 2000000)")
     p.add_argument("--stream-gop", type=_int_in(1, 600), help="frames between key frames (default 15)")
     p.add_argument("--max-target-speed", dest="max_target_speed_m_s", type=_positive,

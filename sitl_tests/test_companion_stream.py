@@ -1,6 +1,7 @@
 """`dmtrack-companion --stream udp:127.0.0.1:PORT` decoded by a receiver that is no part of the
-project (PyAV / FFmpeg opening an SDP of its own, tests/rtp_receiver.py), in replay and live, and
-the stream as the camera advertises it over MAVLink.
+project (PyAV / FFmpeg opening an SDP of its own, tests/rtp_receiver.py), in replay (every frame:
+a replay's stream waits for its encoder) and live (what was sent; the rest counted as dropped),
+and the stream as the camera advertises it over MAVLink.
 
 QGroundControl finds the video through the camera: CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM in
 CAMERA_INFORMATION, then MAV_CMD_REQUEST_MESSAGE(VIDEO_STREAM_INFORMATION) (handled in
@@ -21,7 +22,6 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from statistics import median
 
 import pytest
 
@@ -148,10 +148,21 @@ def test_live_stream_matches_video_stream_information_and_status(tmp_path):
     assert set(acks) <= {(mavlink.MAV_RESULT_ACCEPTED, 0), (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, 8)}, acks
 
     # what the receiver listening at the URI's port decoded
-    assert len(pics) >= 0.95 * summary["frames"] and summary["frames"] >= 60, (len(pics), summary["frames"])
+    # live, the stream drops frames rather than slow the tracker (on a loaded machine, many: its encoder
+    # thread runs niced); what it sent must arrive and decode, and every frame is either sent or counted
+    st = summary["stream"]
+    assert st["submitted"] == summary["frames"] and st["sent"] + st["dropped"] == st["submitted"], st
+    assert len(pics) >= 0.95 * st["sent"] and st["sent"] >= 20, (len(pics), st)
     sizes = {(p.width, p.height) for p in pics}
     steps = [b.pts - a.pts for a, b in zip(pics, pics[1:]) if a.pts is not None and b.pts is not None and b.pts > a.pts]
-    rate = 90000 / median(steps)           # frames are dropped live (newest wins): the median step is one frame
+    # frames are dropped live (newest wins, full encoder queue): the pts steps are whole numbers of one
+    # frame's 90 kHz ticks (a little slack kept for rounding); the frame period is their approximate greatest
+    # common divisor: the largest min(steps) / n that every step is a multiple of
+    def fits(period):
+        return all(abs(d - period * round(d / period)) <= 2 + 2 * d / period / 1000 for d in steps)
+
+    period = next(min(steps) / n for n in range(1, 31) if fits(min(steps) / n))
+    rate = 90000 / period
 
     for vsi in (gcs.got["VIDEO_STREAM_INFORMATION"][0], gcs.got["VIDEO_STREAM_STATUS"][0]):
         assert {(vsi.resolution_h, vsi.resolution_v)} == sizes == {(640, 360)}
@@ -162,4 +173,4 @@ def test_live_stream_matches_video_stream_information_and_status(tmp_path):
     assert (vsi.type, vsi.encoding, vsi.stream_id, vsi.count) == (
         mavlink.VIDEO_STREAM_TYPE_RTPUDP, mavlink.VIDEO_STREAM_ENCODING_H264, 1, 1)
     assert vsi.uri == str(vport)           # QGC: udp://0.0.0.0:<uri>, where our receiver got the pictures
-    assert summary["stream"]["errors"] == 0 and summary["stream"]["sent"] >= len(pics)
+    assert st["errors"] == 0 and st["sent"] >= len(pics)
