@@ -121,3 +121,30 @@ def test_tlog_under_a_bin_folder_is_replayed_not_executed(seeds, tmp_path):
     assert "executing" not in o.stdout + o.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["cmc_sources"].get("telemetry", 0) >= fk.SEED_FRAMES - 1
+
+
+def _companion_with_video(seeds, tmp_path, data: bytes):
+    video = tmp_path / "fz-video.mp4"
+    video.write_bytes(data)
+    entry = fk.READERS_BY_NAME["video-mp4"].entries[0][1]
+    return video, fk.run_inprocess(entry.program, entry.argv(video, seeds, tmp_path), TIMEOUT_S)
+
+
+def test_mp4_with_undecodable_codec_is_one_error_line(seeds, tmp_path):
+    """An mp4 whose sample entry names an unknown codec: PyAV gives the stream no codec context
+    (AttributeError 'NoneType' object has no attribute 'width' before the fix), now exit 2."""
+    data = seeds["video.mp4"].read_bytes()
+    assert b"avc1" in data
+    video, o = _companion_with_video(seeds, tmp_path, data.replace(b"avc1", b"zzzz"))
+    assert o.rc == 2 and fk.error_lines(o.stderr) == [
+        f"dmtrack-companion: error: {video}: the video stream has no decoder (unknown or corrupt codec)"], o.stderr
+
+
+def test_mp4_with_non_utf8_metadata_plays(seeds, tmp_path):
+    """Metadata bytes that are not UTF-8 (PyAV's av.open raised UnicodeDecodeError, printed as an
+    error line naming no file) are replaced: the video plays, exit 0, every frame processed."""
+    data = seeds["video.mp4"].read_bytes()
+    assert b"Lavf" in data
+    video, o = _companion_with_video(seeds, tmp_path, data.replace(b"Lavf", b"\xff\xfe\xfd\xfc"))
+    assert o.rc == 0, o.stderr[-2000:]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["frames"] == fk.SEED_FRAMES

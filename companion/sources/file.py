@@ -74,7 +74,8 @@ class FileSource(VideoSource):
         if not self.path.is_file():
             raise SourceError(f"{self.path}: video file not found")
         try:
-            self._container = av.open(str(self.path))
+            # metadata bytes that are not UTF-8 (a corrupt header) are replaced, not fatal
+            self._container = av.open(str(self.path), metadata_errors="replace")
         except av.FFmpegError as exc:
             raise SourceError(f"{self.path}: cannot open video ({exc}); an mp4 cut short before its "
                               f"index (moov) was written cannot be read") from exc
@@ -82,6 +83,9 @@ class FileSource(VideoSource):
             self._container.close()
             raise SourceError(f"{self.path}: no video stream")
         self._stream = self._container.streams.video[0]
+        if self._stream.codec_context is None:  # a stream of a codec this FFmpeg cannot decode
+            self._container.close()
+            raise SourceError(f"{self.path}: the video stream has no decoder (unknown or corrupt codec)")
         self._stream.thread_type = "AUTO"
         if threads:
             self._stream.codec_context.thread_count = int(threads)
