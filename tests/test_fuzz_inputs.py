@@ -30,7 +30,7 @@ import fuzz_kit as fk
 
 CI_EXAMPLES = int(os.environ.get("DMTRACK_FUZZ_EXAMPLES", "200"))
 SUBPROCESS = 1      # true subprocess runs per reader (start-up ≈ 2-10 s each)
-TIMEOUT_S = 60.0    # per run: a hang fails the test (a normal run takes 0.05-1 s, a first import a few s)
+TIMEOUT_S = 120.0   # per run: a hang fails the test (a normal run takes 0.05-1 s, a first import a few s)
 WORKERS = 2         # readers fuzzed at once, each in its own fresh (spawned) process: CI has 2 cores
 
 

@@ -133,6 +133,11 @@ class FrameTable:
                 yield f, Detections.empty()
 
 
+#: largest frame number a file may hold (9.3 h at 30 fps): one corrupt frame number must not make
+#: the tracker or the evaluation step through millions of empty frames
+MAX_FRAME = 1_000_000
+
+
 @dataclass(frozen=True)
 class Layout:
     """The columns of one file layout.
@@ -140,13 +145,13 @@ class Layout:
     names     one name per column (used in error messages)
     integer   0-based columns that must hold whole numbers
     minimum   0-based column -> smallest allowed value
-    maximum   0-based column -> largest allowed value
+    maximum   0-based column -> largest allowed value (default: the frame, column 0, <= MAX_FRAME)
     """
 
     names: tuple[str, ...]
     integer: tuple[int, ...] = ()
     minimum: Mapping[int, float] = field(default_factory=dict)
-    maximum: Mapping[int, float] = field(default_factory=dict)
+    maximum: Mapping[int, float] = field(default_factory=lambda: {0: MAX_FRAME})
 
 
 def parse_rows(path: str | Path, layouts: Mapping[int, Layout], skip_bad_lines: bool = False

@@ -20,7 +20,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from dmtrack.formats.mot import _BOX, _table, as_table, format_rows, write_text_atomic
-from dmtrack.formats.table import FrameTable, Layout, parse_rows
+from dmtrack.formats.table import MAX_FRAME, FrameTable, Layout, parse_rows
 
 CATEGORIES = {
     0: "ignored", 1: "pedestrian", 2: "people", 3: "bicycle", 4: "car", 5: "van", 6: "truck",
@@ -30,7 +30,7 @@ IGNORED_REGION, OTHERS = 0, 11
 
 VISDRONE_LAYOUTS = {
     10: Layout(("frame", "id", "x", "y", "w", "h", "score", "category", "truncation", "occlusion"),
-               (0, 1, 7), {**_BOX, 7: 0.0}, {7: float(OTHERS)}),
+               (0, 1, 7), {**_BOX, 7: 0.0}, {0: MAX_FRAME, 7: float(OTHERS)}),
 }
 
 
