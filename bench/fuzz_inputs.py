@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=18, help="hypothesis seed (default 18, the CI test's)")
     p.add_argument("--subprocess", type=int, default=3, help="true subprocess runs per reader (default 3)")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds per run before it counts as a hang")
+    p.add_argument("--minutes", type=float, help="time budget per reader (the counts so far are reported)")
     p.add_argument("--json", help="write the tallies here")
     p.add_argument("--keep-failures", help="folder for the inputs that broke the contract")
     args = p.parse_args(argv)
@@ -54,10 +55,12 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             t = fk.fuzz_reader(reader, seeds, Path(tmp) / "work", n, timeout_s=args.timeout,
                                hypothesis_seed=args.seed, subprocess_examples=args.subprocess,
+                               budget_s=args.minutes * 60 if args.minutes else None,
                                keep_failures=Path(args.keep_failures) if args.keep_failures else None)
             tallies.append(t)
             print(f"{t.reader:14s} {t.runs:6d} runs ({t.subprocess_runs} subprocess): exit 0 {t.exit0:6d}, exit 2 "
-                  f"{t.exit2:6d}, violations {len(t.failures)}; slowest {t.slowest_s:.2f} s, {t.wall_s:.0f} s", flush=True)
+                  f"{t.exit2:6d}, violations {len(t.failures)}; slowest {t.slowest_s:.2f} s, {t.wall_s:.0f} s wall, "
+                  f"{t.cpu_s:.0f} s CPU" + (" (time budget spent)" if t.stopped else ""), flush=True)
             for op, entry, bad, err, saved in t.failures[:5]:
                 tail = " | ".join(err.strip().splitlines()[-2:])[-300:]
                 print(f"    {op}: {entry}: {bad}: {tail}" + (f" [{saved}]" if saved else ""), flush=True)

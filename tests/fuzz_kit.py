@@ -734,6 +734,7 @@ class Tally:
     slowest_s: float = 0.0
     wall_s: float = 0.0
     cpu_s: float = 0.0                             # process CPU time of the whole loop (this process)
+    stopped: bool = False                          # the time budget ended the loop before `examples`
     by_op: dict = field(default_factory=dict)
     failures: list = field(default_factory=list)   # (op, entry, [violations], last stderr lines, saved file)
     _seen: set = field(default_factory=set, repr=False)
@@ -746,17 +747,30 @@ class Tally:
         return d
 
 
+class _OutOfTime(BaseException):
+    """fuzz_reader's time budget is spent: the loop stops, the counts so far stand."""
+
+
 def fuzz_reader(reader: Reader, seeds: Seeds, work: Path, examples: int, *, timeout_s: float = 30.0,
                 hypothesis_seed: int | None = 0, keep_failures: Path | None = None, raise_on_failure: bool = False,
-                subprocess_examples: int = 0) -> Tally:
-    """Run `examples` hypothesis-drawn mutations of the reader's seed through its entry points.
+                subprocess_examples: int = 0, budget_s: float | None = None) -> Tally:
+    """Run `examples` distinct hypothesis-drawn mutations of the reader's seed through its entry points.
 
-    ``hypothesis_seed`` None: hypothesis' own randomness, otherwise derandomized from that seed.
-    ``raise_on_failure``: assert the contract (hypothesis then shrinks to a minimal input) instead
-    of only counting; ``subprocess_examples``: that many of the draws also run as a subprocess.
+    ``hypothesis_seed`` None: hypothesis' own randomness, otherwise drawn from that seed (the same
+    seed draws the same inputs). ``raise_on_failure``: assert the contract (hypothesis then shrinks
+    to a minimal input) instead of only counting; ``subprocess_examples``: the first that many run
+    as subprocesses; ``budget_s``: stop after this long (``Tally.stopped`` True). Each entry point
+    first runs the unmutated seed once, not counted: imports (torch, onnxruntime) are not hangs.
     """
     seed_bytes = seeds[reader.seed].read_bytes()
     tally = Tally(reader.name)
+    for i, (_, entry) in enumerate(reader.entries):
+        warm = work / f"{reader.name}-warm{i}"
+        warm.mkdir(parents=True, exist_ok=True)
+        (warm / reader.filename).write_bytes(seed_bytes)
+        run_inprocess(entry.program, entry.argv(warm / reader.filename, seeds, warm), 10 * timeout_s)
+        shutil.rmtree(warm, ignore_errors=True)
+    deadline = None if budget_s is None else time.perf_counter() + budget_s
     weights = [w for w, _ in reader.entries]
     entry_ids = [i for i, w in enumerate(weights) for _ in range(w)]
     t_start, c_start = time.perf_counter(), time.process_time()
@@ -778,6 +792,8 @@ def fuzz_reader(reader: Reader, seeds: Seeds, work: Path, examples: int, *, time
         _check(op, data, which, digest)
 
     def _check(op, data, which, digest):
+        if deadline is not None and time.perf_counter() > deadline:
+            raise _OutOfTime()
         counter[0] += 1
         entry = reader.entries[which][1]
         run_dir = work / f"{reader.name}-{counter[0]}"
@@ -815,7 +831,10 @@ def fuzz_reader(reader: Reader, seeds: Seeds, work: Path, examples: int, *, time
         from hypothesis import seed as hseed
 
         prop = hseed(hypothesis_seed)(prop)
-    prop()
+    try:
+        prop()
+    except _OutOfTime:
+        tally.stopped = True
     tally.wall_s = time.perf_counter() - t_start
     tally.cpu_s = time.process_time() - c_start
     return tally
