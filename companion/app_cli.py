@@ -43,9 +43,9 @@ def _int_in(lo: int, hi: int | None):
         except (TypeError, ValueError):
             v = None
         if v is None or v < lo or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(f"expected an integer in {lo}..{hi if hi is not None else ''}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected an integer {f'in {lo}..{hi}' if hi is not None else f'>= {lo}'}, "
+                                             f"got {text!r}")
         return v
-    parse.__name__ = "integer"
     return parse
 
 

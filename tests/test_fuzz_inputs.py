@@ -148,3 +148,26 @@ def test_mp4_with_non_utf8_metadata_plays(seeds, tmp_path):
     video, o = _companion_with_video(seeds, tmp_path, data.replace(b"Lavf", b"\xff\xfe\xfd\xfc"))
     assert o.rc == 0, o.stderr[-2000:]
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["frames"] == fk.SEED_FRAMES
+
+
+@pytest.mark.parametrize("reader, text, expect", [
+    ("companion.yaml", "compid: 5729.6\n", "field 'compid': expected an integer in 0..255, got 5729.6"),
+    ("companion.yaml", "sysid: 0\n", "field 'sysid': expected an integer in 1..255, got 0"),
+    ("companion.yaml", "autopilot: ['1 1']\n", "field 'autopilot': expected [system, component]"),
+    ("companion.yaml", "allowed_senders: 256\n", "field 'allowed_senders': allowed sender 256"),
+    ("companion.yaml", "null: 1\n", "unknown option(s) None"),
+    ("tracker.yaml", "w_iou: .nan\n", "field 'w_iou' must be a finite number, got nan"),
+    ("tracker.yaml", "7: 1\n", "unknown field(s) 7"),
+    ("train.yaml", "model: {predictor: lstm, d_model: x}\n", "MotionNetConfig.d_model must be an integer >= 1, got 'x'"),
+])
+def test_config_values_of_the_wrong_type_name_the_file_and_field(seeds, tmp_path, reader, text, expect):
+    """Regressions of the config findings: each was a traceback (TypeError in parse_senders, in
+    the unknown-key message, in MambaConfig; scipy's 'matrix contains invalid numeric entries')
+    or an error naming --mav / no file. Now: exit 2, one error line with the file and the field."""
+    r = fk.READERS_BY_NAME[reader]
+    p = tmp_path / r.filename
+    p.write_text(text)
+    entry = r.entries[0][1]
+    o = fk.run_inprocess(entry.program, entry.argv(p, seeds, tmp_path), TIMEOUT_S)
+    errs = fk.error_lines(o.stderr)
+    assert o.rc == 2 and len(errs) == 1 and str(p) in errs[0] and expect in errs[0], o.stderr[-1500:]
