@@ -153,12 +153,45 @@ def _import_pyulog():
     return ULog
 
 
+#: message types of a ULog's definitions section (PX4 docs, ULog file format: B flag bits, F format,
+#: I info, M info multiple, P parameter, Q parameter default); A / L / C start the data section
+_ULOG_DEFINITIONS, _ULOG_DATA = b"BFIMPQ", b"ALC"
+
+
+def check_ulog_definitions(path: str | Path) -> None:
+    """ValueError naming the file when the header or definitions section is not well formed.
+
+    pyulog's recovery from a corrupt definitions section can loop for ever (it seeks back by more
+    than it read near a message that overruns the file), so the section is walked here first:
+    every message must be of a definitions type and fit in the file, up to the first data message.
+    """
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        if f.read(7) != b"ULog\x01\x12\x35":
+            raise ValueError(f"ULog {path}: not a ULog file (bad header)")
+        pos = 16
+        f.seek(pos)
+        while True:
+            head = f.read(3)
+            if len(head) < 3:
+                return
+            n, kind = int.from_bytes(head[:2], "little"), head[2:3]
+            if kind in _ULOG_DATA:
+                return
+            if kind not in _ULOG_DEFINITIONS or pos + 3 + n > size:
+                raise ValueError(f"ULog {path}: corrupt definitions section: message {kind!r} of {n} bytes at byte {pos}")
+            pos += 3 + n
+            f.seek(pos)
+
+
 def read_ulog(path: str | Path) -> ULogSeries:
     """Attitude/position series of a PX4 ULog (see the module docstring). Raises ULogUnavailable
     without pyulog, ValueError naming the file when it has no vehicle_attitude."""
     ULog = _import_pyulog()
     path = Path(path)
     topics = ["vehicle_attitude", "vehicle_local_position", "vehicle_gps_position", "sensor_gps"]
+    check_ulog_definitions(path)
     try:
         ulog = ULog(str(path), topics)
     except Exception as exc:  # noqa: BLE001 - pyulog raises several types for a bad file

@@ -66,6 +66,9 @@ def read_ulog_attitude(path: str | Path) -> AttitudeLog:
         from pyulog import ULog
     except ImportError as exc:  # optional dependency (extra "ulog")
         raise ImportError("reading .ulg files needs pyulog (pip install pyulog)") from exc
+    from mav.logs import check_ulog_definitions
+
+    check_ulog_definitions(path)  # pyulog can loop for ever on a corrupt definitions section
     try:
         ulog = ULog(str(path), ["vehicle_attitude", "vehicle_local_position"])
     except Exception as exc:  # noqa: BLE001 - pyulog raises many types on a bad file (as mav.logs.read_ulog)
