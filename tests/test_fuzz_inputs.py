@@ -171,3 +171,22 @@ def test_config_values_of_the_wrong_type_name_the_file_and_field(seeds, tmp_path
     o = fk.run_inprocess(entry.program, entry.argv(p, seeds, tmp_path), TIMEOUT_S)
     errs = fk.error_lines(o.stderr)
     assert o.rc == 2 and len(errs) == 1 and str(p) in errs[0] and expect in errs[0], o.stderr[-1500:]
+
+
+def test_ulog_with_corrupt_definitions_is_an_error_not_a_hang(seeds, tmp_path):
+    """The fuzzer's one hang: seven flipped bytes in the seed ULog's definitions section made
+    pyulog's corruption recovery (core.py _read_file_definitions, seeking back past what it read)
+    loop for ever under dmtrack-sim --attitude-from. mav.logs.check_ulog_definitions walks the
+    section first: exit 2 naming the file and the byte, at once."""
+    if not seeds.files.get("flight.ulg"):
+        pytest.skip(f"needs {fk.SHARED}")
+    data = bytearray(seeds["flight.ulg"].read_bytes())
+    for at, mask in {23422: 91, 24308: 241, 27687: 10, 32053: 151, 121293: 240, 131698: 235, 141070: 15}.items():
+        data[at] ^= mask
+    bad = tmp_path / "fz-flight.ulg"
+    bad.write_bytes(bytes(data))
+    o = fk.run_inprocess("dmtrack-sim", ["--preset", "hover", "--frames", "5", "--no-video", "--out", str(tmp_path / "s"),
+                                         "--attitude-from", str(bad)], 30.0)
+    assert not o.hung and o.rc == 2, o.stderr[-1500:]
+    assert fk.error_lines(o.stderr) == [f"dmtrack-sim: error: ULog {bad}: corrupt definitions section: "
+                                        f"message b'\\xf6' of 19968 bytes at byte 70735"]
