@@ -6,8 +6,8 @@
 
 For every recording folder (video.mp4, det.txt, gt/gt.txt, meta.json; its meta.json seed must be
 in the --split's range, dmtrack.splits) it runs, in this process, the real command
-``dmtrack track det.txt --out RES --video video.mp4 --cmc MODE`` (companion.cli.main; no --tlog,
-so no telemetry) with MODE none, image and auto, the last also with the previous image-CMC
+``dmtrack track det.txt --out RES --video video.mp4 --frame-times frames.csv --cmc MODE``
+(companion.cli.main; no --tlog, so no telemetry; frames.csv only stamps the frames) with MODE none, image and auto, the last also with the previous image-CMC
 settings (bench_cmc.PREVIOUS, patched in for that row), and Roboflow's ByteTrackTracker() on the
 same det.txt (bench/peers.py). Everything is scored with dmtrack.eval (TrackEval), combined over
 the recordings and per recording. The CMC cost (ms/frame, wall, as `dmtrack track` reports it)
@@ -51,9 +51,10 @@ def run_cli(d: Path, mode: str, res: Path, previous: bool = False) -> None:
     from companion.cli.main import main as dmtrack_main
     import dmtrack.geometry.cmc as cmc_mod
 
-    argv = ["track", str(d / "det.txt"), "--out", str(res), "--frame-rate", str(_fps(d))]
+    argv = ["track", str(d / "det.txt"), "--out", str(res), "--frame-rate", str(_fps(d)),
+            "--frame-times", str(d / "frames.csv"), "--cmc", mode]
     if mode != "none":
-        argv += ["--video", str(d / "video.mp4"), "--cmc", mode]
+        argv += ["--video", str(d / "video.mp4")]
     saved = cmc_mod.ImageMotionConfig
     if previous:
         import bench_cmc
