@@ -124,3 +124,36 @@ def test_distorted_camera_gives_h_in_undistorted_pixels():
     plain.update(f0)
     Hp = plain.update(f1)
     assert Hp is None or np.linalg.norm(apply_homography(Hp, inner) - apply_homography(Ht, inner), axis=1).max() > err
+
+
+def test_inliers_are_carried_on_and_a_sequence_stays_accurate():
+    """redetect_ratio: the inliers of frame k are frame k+1's points (no corner detection), and over a
+    10-frame sequence of known warps every estimate stays within 1 px at the corners. With
+    redetect_ratio 0 nothing is carried (corners are detected afresh each frame)."""
+    base = texture(4)
+    for ratio, carried in ((0.5, True), (0.0, False)):
+        est = ImageMotionEstimator(ImageMotionConfig(redetect_ratio=ratio))
+        cur, frames, truths = np.eye(3), [base], []
+        for k in range(10):
+            Hk = known_H(0.4 * (-1) ** k, 6.0, -3.0, 1.0, 0.0)
+            cur = Hk @ cur
+            frames.append(warp(base, cur))
+            truths.append(Hk)
+        est.update(frames[0])
+        for f, Ht in zip(frames[1:], truths):
+            H = est.update(f)
+            assert H is not None and corner_error(H, Ht) < 1.0
+            assert (est._prev_pts is not None) == carried
+            if carried:
+                assert len(est._prev_pts) == est.last.inliers
+
+
+def test_colour_is_reduced_like_grey():
+    """A BGR frame gives (within rounding) the grey frame's reduced image: grey conversion after the
+    first 2x2 halving commutes with the halving up to uint8 rounding."""
+    est = ImageMotionEstimator()
+    g = texture(5)
+    bgr = np.dstack([g, np.roll(g, 3, axis=1), np.roll(g, 5, axis=0)])
+    ref = cv2.resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), (320, 180), interpolation=cv2.INTER_AREA)
+    out = est._reduce(bgr)
+    assert out.shape == (180, 320) and np.abs(out.astype(int) - ref.astype(int)).max() <= 2
