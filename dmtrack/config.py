@@ -35,7 +35,8 @@ class TrackerConfig:
       match_iou         first stage (paper: 0.3)
       match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
                         low scores are often false positives)
-      match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3)
+      match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3);
+                        only with unconfirmed_stage="after" (with "first" they take match_iou)
     Stages (which tracks each stage may take):
       unconfirmed_stage "after": newborn tracks get the high detections left after the confirmed
                         tracks took theirs (ByteTrack); "first": they compete with the confirmed
