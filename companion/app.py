@@ -438,15 +438,14 @@ class Companion:
 
     def run(self) -> dict:
         """Process the whole source (or max_frames); returns the run summary."""
+        if self.tracker is None:
+            self._load()      # before any output is opened: a start-up failure leaves none behind
         self._open_outputs()
         self._open_stream()
-        started = time.perf_counter()
+        started = time.perf_counter()   # FPS of the frames, not of the start-up
         wall0 = time.monotonic()
         first_frame_time = None
         try:
-            if self.tracker is None:
-                self._load()
-                started = time.perf_counter()   # FPS of the frames, not of the start-up
             if getattr(self.source, "started", True) is False:   # a file played live starts now (app_cli.open_pipeline)
                 self.source.start()
             while self.config.max_frames is None or self.stats.frames < self.config.max_frames:

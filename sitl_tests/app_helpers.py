@@ -1,7 +1,14 @@
 """Run the companion in-process on a recording folder, as `dmtrack-companion --recording` does."""
 from __future__ import annotations
 
+import math
+import os
+import struct
 from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from companion.app import AppConfig, Companion
 from companion.app_cli import open_pipeline
@@ -19,3 +26,44 @@ def run_recording(rec: Path, out: Path, **overrides) -> dict:
     finally:
         link.close()
         source.close()
+
+
+def read_tlog(path: Path) -> list:
+    """Every message of a tlog, in order (``msg._timestamp`` = record time)."""
+    conn = mavutil.mavlink_connection(str(path))
+    msgs = []
+    while (m := conn.recv_match()) is not None:
+        msgs.append(m)
+    conn.close()
+    return msgs
+
+
+def rewrite_heartbeats(src: Path, dst: Path, base_mode: int | None = None, custom_mode: int | None = None,
+                       after: float = -math.inf) -> None:
+    """Copy a tlog, changing the autopilot's (1/1) HEARTBEAT base_mode / custom_mode (from ``after`` on)."""
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    n = 0
+
+    def edit(m, buf):
+        nonlocal n
+        if m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1) and m._timestamp >= after:
+            hb = enc.heartbeat_encode(m.type, m.autopilot, m.base_mode if base_mode is None else base_mode,
+                                      m.custom_mode if custom_mode is None else custom_mode,
+                                      m.system_status, m.mavlink_version)
+            enc.seq = m.get_seq()
+            n += 1
+            return [hb.pack(enc)]
+        return [buf]
+
+    rewrite_tlog(src, dst, edit)
+    assert n >= 3
+
+
+def rewrite_tlog(src: Path, dst: Path, edit) -> None:
+    """Copy a tlog record by record; ``edit(msg, buf) -> [bufs]`` (empty: dropped), same record time."""
+    conn = mavutil.mavlink_connection(str(src))
+    with open(dst, "wb") as f:
+        while (m := conn.recv_match()) is not None:
+            for buf in edit(m, bytes(m.get_msgbuf())):
+                f.write(struct.pack(">Q", int(round(m._timestamp * 1e6))) + buf)
+    conn.close()

@@ -28,7 +28,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from app_helpers import run_recording  # noqa: E402
+from app_helpers import read_tlog, rewrite_heartbeats, rewrite_tlog, run_recording  # noqa: E402
 from dmtrack.formats.mot import read_mot_results  # noqa: E402
 from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
 
@@ -46,45 +46,9 @@ def frame_of(t: float) -> int:
     return int(np.argmin(np.abs(TIMES - t))) + 1
 
 
-def rewrite_heartbeats(src: Path, dst: Path, base_mode: int | None = None, custom_mode: int | None = None,
-                       after: float = -math.inf) -> None:
-    """Copy a tlog, changing the autopilot's (1/1) HEARTBEAT base_mode / custom_mode (from ``after`` on)."""
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    n = 0
-
-    def edit(m, buf):
-        nonlocal n
-        if m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1) and m._timestamp >= after:
-            hb = enc.heartbeat_encode(m.type, m.autopilot, m.base_mode if base_mode is None else base_mode,
-                                      m.custom_mode if custom_mode is None else custom_mode,
-                                      m.system_status, m.mavlink_version)
-            enc.seq = m.get_seq()
-            n += 1
-            return [hb.pack(enc)]
-        return [buf]
-
-    rewrite_tlog(src, dst, edit)
-    assert n >= 3
-
-
-def rewrite_tlog(src: Path, dst: Path, edit) -> None:
-    """Copy a tlog record by record; ``edit(msg, buf) -> [bufs]`` (empty: dropped), same record time."""
-    conn = mavutil.mavlink_connection(str(src))
-    with open(dst, "wb") as f:
-        while (m := conn.recv_match()) is not None:
-            for buf in edit(m, bytes(m.get_msgbuf())):
-                f.write(struct.pack(">Q", int(round(m._timestamp * 1e6))) + buf)
-    conn.close()
-
-
 def run(out: Path, follow: str, tlog: Path = REC / "flight.tlog", **kw) -> tuple[dict, list]:
     summary = run_recording(REC, out, mav=str(tlog), latency=0.03, follow=follow, **kw)
-    conn = mavutil.mavlink_connection(str(out / "companion.tlog"))
-    msgs = []
-    while (m := conn.recv_match()) is not None:
-        msgs.append(m)
-    conn.close()
-    return summary, msgs
+    return summary, read_tlog(out / "companion.tlog")
 
 
 def follow_msgs(msgs) -> list:

@@ -7,7 +7,10 @@ the same ground station (255/190), as a GCS sends when the operator drags a new 
 tracking: ArduPilot's camera library forwards TRACK_RECTANGLE whatever the tracking state
 (ArduPilot/ardupilot libraries/AP_Camera/AP_Camera.cpp, AP_Camera::handle_command:
 MAV_CMD_CAMERA_TRACK_RECTANGLE → set_tracking(TrackingType::TRK_RECTANGLE, ...), no STOP needed).
-The companion follows in vehicle mode; from companion.tlog:
+The companion follows in vehicle mode, twice: with the recorded HEARTBEATs (ArduCopter GUIDED:
+velocity setpoints only) and with them rewritten to FOLLOW (23: the FOLLOW_TARGET beacon only —
+ArduPilot/ardupilot ArduCopter/mode_follow.cpp, ModeFollow::run, flies from AP_Follow's own
+estimate, so velocities would fight it). From companion.tlog:
 
 * CAMERA_TRACKING_GEO_STATUS and FOLLOW_TARGET never report a horizontal speed above the fastest
   ground-truth object of the scene (gt_world.csv), before or after the switch;
@@ -30,7 +33,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from app_helpers import run_recording  # noqa: E402
+from app_helpers import read_tlog, rewrite_heartbeats, run_recording  # noqa: E402
 from companion.follow import VehicleFollowConfig, follow_velocity  # noqa: E402
 from dmtrack.formats.mot import read_mot_results  # noqa: E402
 from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
@@ -107,18 +110,29 @@ def vehicle_positions():
     return lambda ts: np.array([np.interp(ts, t, p[:, k]) for k in range(3)])
 
 
-@pytest.fixture(scope="module")
-def switch_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("switch")
+FOLLOW = 23   # ArduCopter/mode.h enum class Number
+
+
+def _run_switch(tmp: Path, follow_mode: bool):
     tlog = tmp / "flight.tlog"
     with_rectangle(tlog)
+    if follow_mode:
+        rewrite_heartbeats(tlog, tmp / "flight_follow.tlog", custom_mode=FOLLOW)
+        tlog = tmp / "flight_follow.tlog"
     summary = run_recording(REC, tmp / "out", mav=str(tlog), latency=0.03, follow="vehicle")
-    conn = mavutil.mavlink_connection(str(tmp / "out" / "companion.tlog"))
-    msgs = []
-    while (m := conn.recv_match()) is not None:
-        msgs.append(m)
-    conn.close()
-    return summary, msgs
+    return summary, read_tlog(tmp / "out" / "companion.tlog")
+
+
+@pytest.fixture(scope="module")
+def switch_run(tmp_path_factory):
+    """GUIDED: CAMERA_TRACKING_GEO_STATUS and velocity setpoints."""
+    return _run_switch(tmp_path_factory.mktemp("switch"), follow_mode=False)
+
+
+@pytest.fixture(scope="module")
+def switch_run_follow(tmp_path_factory):
+    """FOLLOW: the FOLLOW_TARGET beacon."""
+    return _run_switch(tmp_path_factory.mktemp("switch_follow"), follow_mode=True)
 
 
 def test_the_switch_is_acknowledged_and_selects_the_new_object(switch_run):
@@ -128,13 +142,14 @@ def test_the_switch_is_acknowledged_and_selects_the_new_object(switch_run):
     assert [e["event"] for e in summary["selection_events"] if e["event"] != "reacquired"] == ["point", "rect", "stop"]
 
 
-def test_reported_speeds_never_exceed_the_scenes_fastest_object(switch_run):
+def test_reported_speeds_never_exceed_the_scenes_fastest_object(switch_run, switch_run_follow):
     _, msgs = switch_run
     bound = scene_max_speed()
     assert 5.0 < bound < 20.0, bound
     geo = [m for m in msgs if m.get_type() == "CAMERA_TRACKING_GEO_STATUS" and m.tracking_status & 1]
     speeds = [math.hypot(m.vel_n, m.vel_e) for m in geo if math.isfinite(m.vel_n)]
-    beacons = [m for m in msgs if m.get_type() == "FOLLOW_TARGET"]
+    assert not [m for m in msgs if m.get_type() == "FOLLOW_TARGET"]          # GUIDED: velocities only
+    beacons = [m for m in switch_run_follow[1] if m.get_type() == "FOLLOW_TARGET"]
     beacon_speeds = [math.hypot(m.vel[0], m.vel[1]) for m in beacons if m.est_capabilities & 2]
     around = [math.hypot(m.vel_n, m.vel_e) for m in geo if math.isfinite(m.vel_n)
               and SWITCH_FRAME <= frame_of(m._timestamp) <= SWITCH_FRAME + 30]
@@ -143,7 +158,7 @@ def test_reported_speeds_never_exceed_the_scenes_fastest_object(switch_run):
     assert max(beacon_speeds) <= bound, (max(beacon_speeds), bound)
 
 
-def test_after_the_switch_geo_beacon_and_setpoints_are_the_new_targets(switch_run):
+def test_after_the_switch_geo_beacon_and_setpoints_are_the_new_targets(switch_run, switch_run_follow):
     _, msgs = switch_run
     second = gt_state(SECOND)
     vehicle = vehicle_positions()
@@ -161,7 +176,8 @@ def test_after_the_switch_geo_beacon_and_setpoints_are_the_new_targets(switch_ru
            and settle <= frame_of(m._timestamp) < STOP_FRAME]
     errs = [e for m in geo if (e := rel_error(m, m.lat, m.lon, m.alt)) is not None]
     assert len(errs) >= 10 and np.percentile(errs, 90) <= 0.05, np.percentile(errs, [50, 90, 100])
-    beacons = [m for m in msgs if m.get_type() == "FOLLOW_TARGET" and settle <= frame_of(m._timestamp) < STOP_FRAME]
+    beacons = [m for m in switch_run_follow[1]
+               if m.get_type() == "FOLLOW_TARGET" and settle <= frame_of(m._timestamp) < STOP_FRAME]
     errs = [e for m in beacons if (e := rel_error(m, m.lat, m.lon, m.alt)) is not None]
     assert len(errs) > 50 and np.percentile(errs, 90) <= 0.05, np.percentile(errs, [50, 90, 100])
     sps = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"

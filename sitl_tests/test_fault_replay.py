@@ -65,10 +65,16 @@ def test_follow_stops_while_telemetry_is_missing_and_resumes(tmp_path):
     tl = select_and_stop(SynthTlog(seconds, attitude_gaps=[gap]), 1.0, 12.0)
     run = run_app(tmp_path / "out", FakeSource(frame_times(seconds, fps=15), fps=15), FakeDetector(one_target),
                   tl.write(tmp_path / "f.tlog"), follow="vehicle")
-    sp = np.array([m._timestamp - T0 for m in run.of("SET_POSITION_TARGET_LOCAL_NED")])
-    assert len(sp) and sp.min() >= 1.0 and sp.max() < 12.0                     # only while selected
+    msgs = run.of("SET_POSITION_TARGET_LOCAL_NED")
+    sp = np.array([m._timestamp - T0 for m in msgs if np.hypot(np.hypot(m.vx, m.vy), m.vz) > 0])
+    zero = np.array([m._timestamp - T0 for m in msgs if np.hypot(np.hypot(m.vx, m.vy), m.vz) == 0])
+    assert len(sp) and sp.min() >= 1.0 and sp.max() < 12.0                     # moving only while selected
     assert not np.any((sp > gap[0] + 0.6) & (sp < gap[1]))                      # telemetry_timeout_s 0.5
     assert np.any(sp > gap[1] + 0.5)                                            # resumes after the gap
+    # each end is a zero-velocity setpoint within 1 s (ArduCopter flies the last guided velocity
+    # for GUID_TIMEOUT: ArduPilot/ardupilot ArduCopter/mode_guided.cpp, ModeGuided::velocity_control_run)
+    assert np.any((zero > gap[0]) & (zero <= gap[0] + 1.5)), zero                # stale after 0.5 s, then 1 s
+    assert np.any((zero >= 12.0) & (zero <= 13.0)), zero
     assert run.summary["follow"]["TELEMETRY_STALE"] >= (gap[1] - gap[0] - 0.6) * 15 - 2
 
 
