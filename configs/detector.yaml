@@ -4,17 +4,17 @@
 # `detector:` section of --config (the same sections: motion, onnx, dets) is used when given.
 # Every field is optional: a file with only `onnx: {layout: yolov8}` keeps the other defaults.
 
-# Moving-camera profile (measured better on generated UAV recordings, bench/bench_motion_detector.py;
-# not the default because tests/test_detectors.py pins the plain frame difference's behaviour):
-#   gap: 12, refine_iters: 2, background_rate: 0.25   (MOVING_CAMERA_PROFILE in companion/detectors/motion.py)
+# The motion defaults are the moving-camera profile (MOVING_CAMERA_PROFILE in companion/detectors/motion.py),
+# better than the plain frame difference on every shipped recording (bench/RESULTS_motion_detector.md);
+# the plain difference: gap: 2, refine_iters: 0, background_rate: 0.0 (PLAIN_FRAME_DIFFERENCE)
 motion:                # weight-free, camera-motion-compensated frame difference
   scale: 0.5           # work at half resolution
   frames: 3            # 3 = three-frame difference min(|I_t - I_t-k|, |I_t - I_t-2k|) (no ghost); 2 = |I_t - I_t-k|
-  gap: 2               # k frames (homographies chained); ~ object length / speed: flat objects show only where they moved
-  refine_iters: 0      # residual-translation fit per frame on top of H (telemetry H is off by 1-7 px at 1280x720); 0 = off
+  gap: 12              # k frames (homographies chained); ~ object length / speed: flat objects show only where they moved
+  refine_iters: 2      # residual-translation fit per frame on top of H (telemetry H is off by 1-7 px at 1280x720); 0 = off
   refine_max_px: 12.0  # larger corrections (full-res px) are not applied
   tolerance: 0         # compare with the min..max of the reference's (2t+1)^2 neighbourhood (0 = plain difference)
-  background_rate: 0.0   # running background (warped by H) for whole silhouettes, gated by the frame difference; 0 = off
+  background_rate: 0.25  # running background (warped by H) for whole silhouettes, gated by the frame difference; 0 = off
   gate_px: 4           # a background blob must hold this many moving pixels (work scale)
   protect_px: 2        # kept blobs (dilated by this) are not learnt into the background ...
   protect_frames: 20   # ... for at most this many frames in a row (bounds ghosts)

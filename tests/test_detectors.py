@@ -14,6 +14,7 @@ from companion.detectors import (DetectorConfig, DetsReplay, MotionConfig, Motio
                                  SafeDetector, distort_boxes, load_detector_config, make_detector,
                                  undistort_boxes, undistort_detections)
 from companion.detectors.base import Detector
+from companion.detectors.motion import PLAIN_FRAME_DIFFERENCE
 from companion.detectors.onnx import letterbox, nms, yolox_grid_decode
 from companion.detectors.synthetic import SyntheticScene
 from companion.sources import Frame
@@ -46,20 +47,21 @@ def run_scene(detector, seed, use_h=True, n=14):
 
 @pytest.mark.parametrize("seed", [1, 2, 5])
 def test_motion_finds_square_on_moving_background_with_true_homography(seed):
-    hit, fp = run_scene(MotionDetector(), seed)
+    plain = MotionConfig(**PLAIN_FRAME_DIFFERENCE)   # the plain difference (the default aligns frames itself)
+    hit, fp = run_scene(MotionDetector(plain), seed)
     assert hit >= 0.8 and fp <= 0.5
     # without compensation the panning texture swamps it: the adaptive threshold rises above the
     # object's contrast (nothing right is found) ...
-    hit0, _ = run_scene(MotionDetector(), seed, use_h=False)
+    hit0, _ = run_scene(MotionDetector(plain), seed, use_h=False)
     assert hit0 == 0.0
     # ... and with a fixed threshold the whole background shows up as spurious motion
-    fixed = MotionConfig(k_mad=0.0, min_threshold=25.0)
+    fixed = MotionConfig(k_mad=0.0, min_threshold=25.0, **PLAIN_FRAME_DIFFERENCE)
     hit_f, fp_f = run_scene(MotionDetector(fixed), seed, use_h=False)
     assert hit_f == 0.0 and fp_f > 10
 
 
 def test_motion_first_frame_bad_frames_resolution_change_and_bad_homography():
-    det = MotionDetector(MotionConfig(frames=2))
+    det = MotionDetector(MotionConfig(frames=2, **PLAIN_FRAME_DIFFERENCE))
     scene = list(SyntheticScene(160, 120, squares=1, seed=2, square_size=16).frames(6))
     assert len(det.detect(Frame(1, 0.0, scene[0][0]))) == 0
     det.detect(Frame(2, 0.1, scene[1][0]), scene[1][1])

@@ -1,4 +1,4 @@
-"""Motion detector quality (MOVING_CAMERA_PROFILE, and the plain default on the demo): a slow flat-coloured target on a panning textured ground (true
+"""Motion detector quality (MOVING_CAMERA_PROFILE, and the plain frame difference): a slow flat-coloured target on a panning textured ground (true
 homographies), no false positives on a static textured scene under pure camera motion, and a
 recall floor for moving targets on the shipped demo recording (telemetry camera motion), which
 must fail when the camera motion is withheld (H = identity while the camera moves)."""
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from companion.detectors import MotionConfig, MotionDetector
-from companion.detectors.motion import MOVING_CAMERA_PROFILE
+from companion.detectors.motion import MOVING_CAMERA_PROFILE, PLAIN_FRAME_DIFFERENCE
 from companion.sources import Frame
 from dmtrack.boxes import iou_matrix
 
@@ -83,7 +83,7 @@ def test_finds_slow_flat_target_with_true_homography(seed):
     assert fps / frames <= 0.3, f"false positives per frame {fps / frames:.2f}"
 
 
-@pytest.mark.parametrize("profile", [{}, MOVING_CAMERA_PROFILE])
+@pytest.mark.parametrize("profile", [PLAIN_FRAME_DIFFERENCE, MOVING_CAMERA_PROFILE])
 def test_static_textured_scene_under_camera_motion_gives_few_false_positives(profile):
     det = MotionDetector(MotionConfig(**profile))
     n_fp = frames = 0
@@ -152,7 +152,7 @@ def _demo_recall(use_h: bool, profile: dict, thr: float = 0.3, skip: int = 10) -
 
 
 # Measured (telemetry CMC, MOVING_CAMERA_PROFILE, this test's matching): recall of moving targets
-# at IoU 0.3 on the demo = 0.278 (the plain default: 0.050; the detector before this work: 0.023).
+# at IoU 0.3 on the demo = 0.278 (the plain frame difference: 0.050; the detector before this work: 0.023).
 # The floor sits 0.05 below that measurement. Withholding the camera motion (H = identity) gives
 # 0.192 (the residual alignment recovers part of the hover's small motion from the image), below it.
 DEMO_RECALL_FLOOR = 0.23

@@ -32,6 +32,11 @@ def _f(default, lo=None, hi=None, choices=None, odd=False):
 class MotionConfig:
     """Weight-free motion detector (companion.detectors.motion). Pixels are full-resolution.
 
+    The defaults are the moving-camera profile (gap 12, refine_iters 2, background_rate 0.25),
+    better than the plain frame difference (``PLAIN_FRAME_DIFFERENCE`` in companion.detectors.motion:
+    gap 2, no refinement, no background) on every shipped recording, with telemetry or image
+    camera motion (bench/RESULTS_motion_detector.md).
+
     scale           work at this fraction of the image size (0.5 = half; lower is faster and
                     misses smaller objects)
     frames          2 = |I_t - W I_t-k|; 3 = three-frame difference (the minimum of the
@@ -81,11 +86,11 @@ class MotionConfig:
 
     scale: float = _f(0.5, 0.05, 1.0)
     frames: int = _f(3, choices=(2, 3))
-    gap: int = _f(2, 1, 30)
-    refine_iters: int = _f(0, 0, 10)
+    gap: int = _f(12, 1, 30)
+    refine_iters: int = _f(2, 0, 10)
     refine_max_px: float = _f(12.0, 0.0, None)
     tolerance: int = _f(0, 0, 5)
-    background_rate: float = _f(0.0, 0.0, 1.0)
+    background_rate: float = _f(0.25, 0.0, 1.0)
     gate_px: int = _f(4, 0, None)
     protect_px: int = _f(2, 0, 31)
     protect_frames: int = _f(20, 1, 254)

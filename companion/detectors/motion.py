@@ -48,15 +48,17 @@ from dmtrack.types import Detections
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MotionDetector", "MotionStats", "MOVING_CAMERA_PROFILE"]
+__all__ = ["MotionDetector", "MotionStats", "MOVING_CAMERA_PROFILE", "PLAIN_FRAME_DIFFERENCE"]
 
-#: MotionConfig overrides for moving-camera UAV video (chosen on recordings generated with seeds
-#: other than the ones reported; bench/bench_motion_detector.py): a 12-frame gap, residual
-#: alignment on top of the telemetry homography, and the warped running background for whole
-#: silhouettes. ``MotionConfig(**MOVING_CAMERA_PROFILE)``. Not the default: with it the detector
-#: aligns frames itself (so it still finds objects without camera_motion) and the background gate
-#: suppresses the blobs that tests/test_detectors.py expects from a plain frame difference.
+#: The moving-camera profile for UAV video (chosen on recordings generated with seeds other than the
+#: ones reported; bench/bench_motion_detector.py): a 12-frame gap, residual alignment on top of the
+#: telemetry homography, and the warped running background for whole silhouettes. MotionConfig's
+#: defaults since it beat the plain difference on every shipped recording, with telemetry or image
+#: camera motion (bench/RESULTS_motion_detector.md); with it the detector aligns frames itself (so
+#: it still finds objects without camera_motion).
 MOVING_CAMERA_PROFILE = {"gap": 12, "refine_iters": 2, "background_rate": 0.25}
+#: The plain three-frame difference at a 2-frame gap (the default before): ``MotionConfig(**PLAIN_FRAME_DIFFERENCE)``
+PLAIN_FRAME_DIFFERENCE = {"gap": 2, "refine_iters": 0, "background_rate": 0.0}
 
 
 @dataclass
