@@ -56,9 +56,9 @@ def _int_in(lo: int, hi: int | None):
         except (TypeError, ValueError):
             v = None
         if v is None or v < lo or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(f"expected an integer in {lo}..{hi if hi is not None else ''}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected an integer {f'in {lo}..{hi}' if hi is not None else f'>= {lo}'}, "
+                                             f"got {text!r}")
         return v
-    parse.__name__ = "integer"
     return parse
 
 
@@ -129,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stream-gop", type=_int_in(1, 600), help="frames between key frames (default 15)")
     p.add_argument("--max-target-speed", dest="max_target_speed_m_s", type=_positive,
                    help="bound of the target velocity reported and followed, m/s (default 50)")
+    p.add_argument("--coast-timeout", dest="coast_timeout_s", type=_positive,
+                   help="report the target ACTIVE|COASTING this long after its last match, then ERROR, s (default 2)")
     p.add_argument("--lost-timeout", dest="lost_timeout_s", type=_positive,
                    help="release the selection after its target has been lost this long, s (default 10)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")

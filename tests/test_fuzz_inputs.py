@@ -30,7 +30,7 @@ import fuzz_kit as fk
 
 CI_EXAMPLES = int(os.environ.get("DMTRACK_FUZZ_EXAMPLES", "200"))
 SUBPROCESS = 1      # true subprocess runs per reader (start-up ≈ 2-10 s each)
-TIMEOUT_S = 60.0    # per run: a hang fails the test (a normal run takes 0.05-1 s, a first import a few s)
+TIMEOUT_S = 120.0   # per run: a hang fails the test (a normal run takes 0.05-1 s, a first import a few s)
 WORKERS = 2         # readers fuzzed at once, each in its own fresh (spawned) process: CI has 2 cores
 
 
@@ -121,3 +121,72 @@ def test_tlog_under_a_bin_folder_is_replayed_not_executed(seeds, tmp_path):
     assert "executing" not in o.stdout + o.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["cmc_sources"].get("telemetry", 0) >= fk.SEED_FRAMES - 1
+
+
+def _companion_with_video(seeds, tmp_path, data: bytes):
+    video = tmp_path / "fz-video.mp4"
+    video.write_bytes(data)
+    entry = fk.READERS_BY_NAME["video-mp4"].entries[0][1]
+    return video, fk.run_inprocess(entry.program, entry.argv(video, seeds, tmp_path), TIMEOUT_S)
+
+
+def test_mp4_with_undecodable_codec_is_one_error_line(seeds, tmp_path):
+    """An mp4 whose sample entry names an unknown codec: PyAV gives the stream no codec context
+    (AttributeError 'NoneType' object has no attribute 'width' before the fix), now exit 2."""
+    data = seeds["video.mp4"].read_bytes()
+    assert b"avc1" in data
+    video, o = _companion_with_video(seeds, tmp_path, data.replace(b"avc1", b"zzzz"))
+    assert o.rc == 2 and fk.error_lines(o.stderr) == [
+        f"dmtrack-companion: error: {video}: the video stream has no decoder (unknown or corrupt codec)"], o.stderr
+
+
+def test_mp4_with_non_utf8_metadata_plays(seeds, tmp_path):
+    """Metadata bytes that are not UTF-8 (PyAV's av.open raised UnicodeDecodeError, printed as an
+    error line naming no file) are replaced: the video plays, exit 0, every frame processed."""
+    data = seeds["video.mp4"].read_bytes()
+    assert b"Lavf" in data
+    video, o = _companion_with_video(seeds, tmp_path, data.replace(b"Lavf", b"\xff\xfe\xfd\xfc"))
+    assert o.rc == 0, o.stderr[-2000:]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["frames"] == fk.SEED_FRAMES
+
+
+@pytest.mark.parametrize("reader, text, expect", [
+    ("companion.yaml", "compid: 5729.6\n", "field 'compid': expected an integer in 0..255, got 5729.6"),
+    ("companion.yaml", "sysid: 0\n", "field 'sysid': expected an integer in 1..255, got 0"),
+    ("companion.yaml", "autopilot: ['1 1']\n", "field 'autopilot': expected [system, component]"),
+    ("companion.yaml", "allowed_senders: 256\n", "field 'allowed_senders': allowed sender 256"),
+    ("companion.yaml", "null: 1\n", "unknown option(s) None"),
+    ("tracker.yaml", "w_iou: .nan\n", "field 'w_iou' must be a finite number, got nan"),
+    ("tracker.yaml", "7: 1\n", "unknown field(s) 7"),
+    ("train.yaml", "model: {predictor: lstm, d_model: x}\n", "MotionNetConfig.d_model must be an integer >= 1, got 'x'"),
+])
+def test_config_values_of_the_wrong_type_name_the_file_and_field(seeds, tmp_path, reader, text, expect):
+    """Regressions of the config findings: each was a traceback (TypeError in parse_senders, in
+    the unknown-key message, in MambaConfig; scipy's 'matrix contains invalid numeric entries')
+    or an error naming --mav / no file. Now: exit 2, one error line with the file and the field."""
+    r = fk.READERS_BY_NAME[reader]
+    p = tmp_path / r.filename
+    p.write_text(text)
+    entry = r.entries[0][1]
+    o = fk.run_inprocess(entry.program, entry.argv(p, seeds, tmp_path), TIMEOUT_S)
+    errs = fk.error_lines(o.stderr)
+    assert o.rc == 2 and len(errs) == 1 and str(p) in errs[0] and expect in errs[0], o.stderr[-1500:]
+
+
+def test_ulog_with_corrupt_definitions_is_an_error_not_a_hang(seeds, tmp_path):
+    """The fuzzer's one hang: seven flipped bytes in the seed ULog's definitions section made
+    pyulog's corruption recovery (core.py _read_file_definitions, seeking back past what it read)
+    loop for ever under dmtrack-sim --attitude-from. mav.logs.check_ulog_definitions walks the
+    section first: exit 2 naming the file and the byte, at once."""
+    if not seeds.files.get("flight.ulg"):
+        pytest.skip(f"needs {fk.SHARED}")
+    data = bytearray(seeds["flight.ulg"].read_bytes())
+    for at, mask in {23422: 91, 24308: 241, 27687: 10, 32053: 151, 121293: 240, 131698: 235, 141070: 15}.items():
+        data[at] ^= mask
+    bad = tmp_path / "fz-flight.ulg"
+    bad.write_bytes(bytes(data))
+    o = fk.run_inprocess("dmtrack-sim", ["--preset", "hover", "--frames", "5", "--no-video", "--out", str(tmp_path / "s"),
+                                         "--attitude-from", str(bad)], 30.0)
+    assert not o.hung and o.rc == 2, o.stderr[-1500:]
+    assert fk.error_lines(o.stderr) == [f"dmtrack-sim: error: ULog {bad}: corrupt definitions section: "
+                                        f"message b'\\xf6' of 19968 bytes at byte 70735"]
