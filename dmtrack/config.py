@@ -125,6 +125,25 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
                           "max_detections >= 1 are required")
 
 
+def check_field_types(obj: Any, where: str, minimum: float | None = None, skip: tuple[str, ...] = ()) -> None:
+    """ValueError unless each number / bool / str field of dataclass `obj` holds its default's kind
+    (int: an integer, float: a finite number, bool, str), and numbers are >= `minimum` when given:
+    a config value read from YAML ("1.5", 1.5 for an int, NaN) fails here, not deep inside."""
+    for f in fields(obj):
+        v, default = getattr(obj, f.name), f.default
+        if f.name in skip or isinstance(default, dataclasses._MISSING_TYPE) or default is None:
+            continue
+        kind = type(default)
+        ok = {bool: lambda: isinstance(v, bool),
+              int: lambda: isinstance(v, int) and not isinstance(v, bool),
+              float: lambda: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+              str: lambda: isinstance(v, str)}.get(kind, lambda: True)()
+        if not ok:
+            raise ValueError(f"{where}.{f.name} must be {'a finite number' if kind is float else kind.__name__}, got {v!r}")
+        if minimum is not None and kind in (int, float) and v < minimum:
+            raise ValueError(f"{where}.{f.name} must be >= {minimum:g}, got {v!r}")
+
+
 def read_yaml(path: str | Path) -> Any:
     """Parse a YAML file; every way it can fail is a ConfigError naming the file (not found or
     unreadable, not UTF-8 text, not YAML). An empty file is an empty mapping."""

@@ -158,7 +158,7 @@ def test_mp4_with_non_utf8_metadata_plays(seeds, tmp_path):
     ("companion.yaml", "null: 1\n", "unknown option(s) None"),
     ("tracker.yaml", "w_iou: .nan\n", "field 'w_iou' must be a finite number, got nan"),
     ("tracker.yaml", "7: 1\n", "unknown field(s) 7"),
-    ("train.yaml", "model: {predictor: lstm, d_model: x}\n", "MotionNetConfig.d_model must be an integer >= 1, got 'x'"),
+    ("train.yaml", "model: {predictor: lstm, d_model: x}\n", "MotionNetConfig.d_model must be int, got 'x'"),
 ])
 def test_config_values_of_the_wrong_type_name_the_file_and_field(seeds, tmp_path, reader, text, expect):
     """Regressions of the config findings: each was a traceback (TypeError in parse_senders, in

@@ -13,8 +13,7 @@ the same network (training supervises x_mam on its own as well, see dmtrack.trai
 """
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
@@ -47,14 +46,10 @@ class MotionNetConfig:
     def __post_init__(self) -> None:
         if self.predictor not in PREDICTORS:
             raise ValueError(f"unknown predictor {self.predictor!r}; valid: {', '.join(PREDICTORS)}")
-        for f in fields(self):  # every other field is a positive size, sigma_eps a positive number
-            v = getattr(self, f.name)
-            if f.name == "predictor":
-                continue
-            ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
-                  if f.name == "sigma_eps" else isinstance(v, int) and not isinstance(v, bool) and v >= 1)
-            if not ok:
-                raise ValueError(f"MotionNetConfig.{f.name} must be {'a number > 0' if f.name == 'sigma_eps' else 'an integer >= 1'}, got {v!r}")
+        from dmtrack.config import check_field_types
+
+        check_field_types(self, "MotionNetConfig", minimum=1, skip=("sigma_eps",))  # sizes: integers >= 1
+        check_field_types(self, "MotionNetConfig", minimum=1e-12)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -56,6 +56,9 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def __post_init__(self) -> None:
+        from dmtrack.config import check_field_types
+
+        check_field_types(self, "TrainConfig", minimum=0)
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.warmup_epochs < 0:
             raise ValueError(f"TrainConfig: epochs, batch_size, lr must be positive, warmup_epochs >= 0: {self}")
         if not 0 < self.val_fraction < 1:

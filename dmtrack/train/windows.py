@@ -28,6 +28,8 @@ Flags per window (for the prediction-quality bench), from the ground truth aroun
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,9 +54,13 @@ class AugmentConfig:
     copies: int = 1  # augmented replays of every track
 
     def __post_init__(self) -> None:
+        from dmtrack.config import check_field_types
+
+        check_field_types(self, "AugmentConfig", minimum=0)
         for name in ("pos_noise", "size_noise"):
             lo, hi = getattr(self, name)
-            if not 0 <= lo <= hi:
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in (lo, hi)) \
+                    or not 0 <= lo <= hi:
                 raise ValueError(f"AugmentConfig.{name} must be (lo, hi) with 0 <= lo <= hi, got {(lo, hi)}")
         if not (0 <= self.miss_prob < 1 and 0 <= self.gap_prob < 1 and self.max_gap >= 1 and self.copies >= 1):
             raise ValueError(f"AugmentConfig out of range: {self}")
