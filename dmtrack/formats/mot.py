@@ -126,8 +126,12 @@ def format_rows(table: FrameTable, class_column: bool = False) -> str:
         tail = [f",{c},-1,-1\n" for c in table.cls.tolist()]
     else:
         tail = [",-1,-1,-1\n"] * len(table)
-    return "".join(f"{f},{i},{b[0]:.2f},{b[1]:.2f},{b[2]:.2f},{b[3]:.2f},{s:.2f}{t}"
-                   for f, i, b, s, t in zip(frames, ids, xywh, scores, tail))
+    return "".join(_line(f, i, b, s, t) for f, i, b, s, t in zip(frames, ids, xywh, scores, tail))
+
+
+def _line(f: int, i: int, b, s: float, tail: str) -> str:
+    """One results line; b = (x, y, w, h)."""
+    return f"{f},{i},{b[0]:.2f},{b[1]:.2f},{b[2]:.2f},{b[3]:.2f},{s:.2f}{tail}"
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
@@ -175,8 +179,19 @@ class MotResultWriter:
         self._fh = open(self.path, "w", encoding="utf-8", newline="\n")
 
     def write_frame(self, frame: int, tracks: Iterable[Track]) -> None:
-        """Write one frame's tracks (dmtrack.types.Track)."""
-        self.write_table(as_table([(int(frame), list(tracks))]))
+        """Write one frame's tracks (dmtrack.types.Track): the lines format_rows would write for
+        as_table([(frame, tracks)]), formatted straight from the tracks (no table per frame: this
+        runs once per frame of every `dmtrack track`)."""
+        f = int(frame)
+        lines = []
+        for t in tracks:
+            x1, y1, x2, y2 = t.xyxy.tolist()
+            tail = f",{int(t.cls)},-1,-1\n" if self.class_column else ",-1,-1,-1\n"
+            lines.append(_line(f, int(t.track_id), (x1, y1, x2 - x1, y2 - y1), float(t.score), tail))
+        if lines:
+            self._fh.write("".join(lines))
+            self._fh.flush()
+            self.rows_written += len(lines)
 
     def write_table(self, table: FrameTable) -> None:
         """Write the rows of a FrameTable in their order."""
