@@ -116,9 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     whole = {n: ([], []) for n in opts}
     jobs = {"dmtrack": lambda: dm_whole_run(seq.det_path, OUT / "dmtrack.txt", 30.0, a.config),
             "rf-bytetrack": lambda: rf_whole_run(seq.det_path, OUT / "rf.txt", 30.0)}
-    for n in opts:   # warm-up: imports, caches
+    warm = OUT / "warm_det.txt"   # warm-up on the first 50 frames: imports, caches
+    warm.write_text("".join(ln for ln in seq.det_path.read_text().splitlines(keepends=True)
+                            if int(ln.split(",", 1)[0]) <= 50))
+    dm_whole_run(warm, OUT / "warm_dm.txt", 30.0, a.config)
+    rf_whole_run(warm, OUT / "warm_rf.txt", 30.0)
+    for n in opts:
         bt.warm_up(n, seq)
-        jobs[n]()
     for r in range(a.repeats):
         for n in opts:
             w, c, _ = bt.run_once(n, seq, **opts[n])
