@@ -97,6 +97,7 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("rf-like, height Kalman noise", "dmtrack", {**RF_LIKE, "kalman_noise": "height"}),
     ("rf-like, class-aware + dedup", "dmtrack", {**RF_LIKE, "class_aware": True, "duplicate_iou": 0.85}),
     ("rf-like, track_buffer 60", "dmtrack", {**RF_LIKE, "track_buffer": 60}),
+    ("default, report posterior", "dmtrack", {"report": "posterior"}),
     # what won above, kept; then the scoring and the learned motion on top of it
     ("cand", "dmtrack", CAND),
     ("cand, report posterior", "dmtrack", {**CAND, "report": "posterior"}),
@@ -144,6 +145,17 @@ def load(suite: Path, split: str) -> list[bt.Sequence]:
         seqs.append(s)
     if not seqs:
         raise SystemExit(f"{suite}: no sequences (run with --make for the tune split)")
+    return seqs
+
+
+def load_tud() -> list[bt.Sequence]:
+    """The MOT15 TUD pair (real det.txt and gt.txt, read in place)."""
+    seqs = []
+    for name, (frames, fps, w, h) in bt.TUD.items():
+        d = bt.MOT15 / name
+        s = bt.Sequence(name, d / "det.txt", d / "gt.txt", fps, w, h, frames)
+        s.dets = bt.read_mot_dets(s.det_path, frames)
+        seqs.append(s)
     return seqs
 
 
@@ -206,13 +218,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="folder of sequences (default bench/out/tune, or bench/out/core_test with --split test)")
     p.add_argument("--split", choices=("tune", "test"), default="tune", help="the seed range the suite must be in")
     p.add_argument("--make", action="store_true", help="write the tune sequences into --suite when missing")
+    p.add_argument("--tud", action="store_true",
+                   help="run on the real MOT15 TUD pair instead (evaluation only: a diagnostic, never for choosing)")
     p.add_argument("--only", default=None, help="labels to run, separated by ; (a trailing * matches a prefix)")
     p.add_argument("--json", type=Path, default=None, help="write every score (per sequence too) here")
     a = p.parse_args(argv)
     a.suite = a.suite or SUITE_DIRS[a.split]
     if a.make:
         make_tune(a.suite, split=a.split)
-    seqs = load(a.suite, a.split)
+    seqs = load_tud() if a.tud else load(a.suite, a.split)
     configs = CONFIGS
     if a.only:
         wanted = [w.strip() for w in a.only.split(";")]
