@@ -714,7 +714,7 @@ def violations(o: Outcome, fuzzed: Path, produced: list[Path], marked: bool = Fa
             bad.append(f"failed run left {left}")
     elif o.rc == 0:
         if errs:
-            bad.append(f"exit 0 with an error line")
+            bad.append("exit 0 with an error line")
         missing = [str(p.name) for p in produced if not p.exists()]
         if missing:
             bad.append(f"exit 0 without {missing}")
