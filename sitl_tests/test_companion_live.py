@@ -101,7 +101,9 @@ class Autopilot:
                 self.send_raw(self.gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                                         0, 0, 0).pack(self.gcs))
             self.poll(0.1)
-            if any(r.msg.array_id > 0 for r in self.of_type("DEBUG_FLOAT_ARRAY")):   # frame ≥ 1 (frame 0: loading)
+            # frame ≥ 1 (frame 0: loading), and a heartbeat: with the Kalman default the models load in
+            # well under a second, so frames may flow before the companion has heard from us to reply
+            if self.of_type("HEARTBEAT") and any(r.msg.array_id > 0 for r in self.of_type("DEBUG_FLOAT_ARRAY")):
                 return True
         return False
 
