@@ -2,7 +2,7 @@
 
     frame k, stamp t_k
       pose       P_k = poses(t_k − latency_s)                        queried once (cached for the CMC)
-      motion     H_k, source = cmc.motion_for_frame(k, t_k, gray_k)  telemetry | image | none
+      motion     H_k, source = cmc.motion_for_frame(k, t_k, gray_k)  fused | telemetry | image | none
       detect     detector.detect(frame, camera_motion=H_k), or the saved detections of frame k
       lens in    boxes → undistorted pixels (once, when camera.yaml has ``dist`` and the boxes are
                  in the image's own pixels)
@@ -40,7 +40,7 @@ class FrameResult:
     tracks, lost   confirmed tracks matched in this frame / coasting (boxes in undistorted pixels)
     display        {track_id: (4,) box in the displayed image's pixels} for tracks and lost
     camera_motion  (3, 3) homography previous → this frame, or None
-    cmc_source     'telemetry' | 'image' | 'none'
+    cmc_source     'fused' | 'telemetry' | 'image' | 'none'
     pose           CameraPose at the exposure (t − latency_s), or None
     detections     number of detections
     """

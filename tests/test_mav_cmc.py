@@ -98,22 +98,25 @@ def test_gap_goes_stale_falls_back_and_recovers(with_video, caplog):
             interpolated = not (7.9 < t_frame - OFFSET < 8.6)   # else held/extrapolated past the last sample
             if src == "telemetry" and k > 1 and sources[k - 1][1] == "telemetry" and interpolated:
                 assert ground_error(H, t_frame - 1 / fps, t_frame) < 0.5
+    # with video and fresh telemetry the image fit, steered by telemetry, is used ('fused': the
+    # crops' shift agrees with the telemetry prior within its gate)
     fallback = "image" if with_video else "none"
+    fresh = "fused" if with_video else "telemetry"
     for k, (t, src) in sources.items():
         if 1.2 < t < 7.9:
-            assert src == "telemetry", (t, src)
+            assert src == fresh, (t, src)
         elif 8.6 <= t < 13.0:
             assert src == fallback and stale[k], (t, src)
         elif t >= 14.0:
-            assert src == "telemetry", (t, src)
+            assert src == fresh, (t, src)
     # back within 1 s of telemetry returning (at boot 13.0 s, received 13.02)
-    back = min(t for t, s in sources.values() if t > 13.0 and s == "telemetry")
+    back = min(t for t, s in sources.values() if t > 13.0 and s == fresh)
     assert back - 13.0 < 1.0
     # stale within the timeout after the last attitude (≈ 7.98 s): frames from 8.5 s on
     first_stale = min(sources[k][0] for k in stale if stale[k] and sources[k][0] > 5)
     assert first_stale <= 7.98 + 0.02 + 0.5 + 1 / fps
     assert "falling back to " + fallback in caplog.text and "telemetry back" in caplog.text
-    assert cmc.counts["telemetry"] > 100 and cmc.counts[fallback] >= 40
+    assert cmc.counts[fresh] > 100 and cmc.counts[fallback] >= 40
     assert sum(cmc.summary()["frames"].values()) == len(sources)
 
 

@@ -2,8 +2,8 @@
 
 Each source answers ``motion_for_frame(frame_index, unix_time, gray_frame=None) -> (H, name)``:
 ``H`` (3, 3) maps the previous frame's pixels to this frame's (the tracker's ``camera_motion``),
-or ``None`` for no compensation; ``name`` says which source produced it ('telemetry', 'image' or
-'none') and is counted in ``counts`` for the run summary.
+or ``None`` for no compensation; ``name`` says which source produced it ('telemetry', 'image',
+'fused' or 'none') and is counted in ``counts`` for the run summary.
 
 =============  ========================================================================================
 name           what
@@ -13,8 +13,10 @@ name           what
                ``t = unix_time − latency_s``; ``telemetry_homography(pose_prev, pose_cur, camera)``
 ``image``      :class:`dmtrack.geometry.image_cmc.ImageMotionEstimator` on the gray frames
 ``none``       always None
-``auto``       telemetry when both poses exist (fresh), else image when frames are given, else none;
-               transitions are logged
+``auto``       telemetry and image fused (:class:`AutoMotionSource`): with both, the telemetry
+               homography steers and gates the image fit ('fused'), and is the fallback where the
+               image fit is poor ('telemetry'); the image alone where telemetry is stale; every
+               frame's source and quality is logged and summarised
 =============  ========================================================================================
 
 No MAVLink here: the telemetry source only sees a callable. ``make_cmc_source(name, ...)`` builds one
@@ -25,6 +27,7 @@ from __future__ import annotations
 import logging
 from abc import ABC, abstractmethod
 from collections import Counter
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -40,6 +43,7 @@ __all__ = [
     "ImageMotionSource",
     "NoMotionSource",
     "AutoMotionSource",
+    "FusionConfig",
     "register_cmc_source",
     "cmc_source_names",
     "make_cmc_source",
@@ -209,19 +213,69 @@ class ImageMotionSource(CameraMotionSource):
         return H, "image"
 
 
-@register_cmc_source("auto")
-class AutoMotionSource(CameraMotionSource):
-    """Telemetry when fresh, image when not (and frames are given), none otherwise.
+@dataclass(frozen=True)
+class FusionConfig:
+    """When the ``auto`` source trusts the image fit over its telemetry prior (AutoMotionSource).
 
-    While telemetry is used the frames are still handed to the image estimator (``push``, no
-    estimation) so that the first fallback frame has a predecessor.
+    max_rms_px          float  an image fit whose inlier RMS residual (full-resolution px) exceeds this
+                               is poor (blur, parallax, a mover taken for the ground) → telemetry
+    max_disagreement_px float  an image fit farther than this from the telemetry prior (RMS over a
+                               3×3 grid of the frame, image_cmc.grid_distance) is not trusted →
+                               telemetry; the prior gate (ImageMotionConfig.prior_gate_px) already
+                               bounds the matches, this bounds the fitted H where there are none
     """
 
-    def __init__(self, telemetry: TelemetryMotionSource | None, image: ImageMotionSource | None) -> None:
+    max_rms_px: float = 2.5
+    max_disagreement_px: float = 30.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_rms_px", "max_disagreement_px"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"FusionConfig.{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@register_cmc_source("auto")
+class AutoMotionSource(CameraMotionSource):
+    """Telemetry and image together: the telemetry homography is the prior of the image fit.
+
+    Per frame, with ``H_t`` the telemetry homography (None when a pose is missing or stale) and
+    the gray frame ``g`` (None without video):
+
+    ===============================================  =========================================  ===========
+    case                                             H                                          source
+    ===============================================  =========================================  ===========
+    ``H_t``, ``g``, latency known, image fit good    image fit steered and gated by ``H_t``     'fused'
+    ``H_t``, ``g``, latency known, image fit poor    ``H_t``                                    'telemetry'
+    ``H_t``, ``g``, latency not yet known            unguided image fit if good, else ``H_t``   'image' | 'telemetry'
+    ``H_t``, no ``g``                                ``H_t``                                    'telemetry'
+    no ``H_t`` (telemetry stale), ``g``              unguided image fit if it is accepted       'image' | 'none'
+    neither                                          None                                       'none'
+    ===============================================  =========================================  ===========
+
+    *Good* is: the estimator accepted the fit (≥ min_inliers RANSAC inliers of the gated matches, or
+    a similarity from ≥ min_fit_points, and an inlier ratio ≥ min_inlier_ratio), its inlier RMS is
+    ≤ ``fusion.max_rms_px`` and it is within ``fusion.max_disagreement_px`` of ``H_t``. The image
+    wins when it is good because it measures the motion of this frame pair directly, while the
+    telemetry homography carries the attitude's slow bias and the capture-delay error; telemetry
+    wins when the image has too little texture, blur or a mover filling the view. *Latency not yet
+    known* (``latency_known`` False, set by the app while its online estimate settles): a prior
+    timed with a wrong capture delay would steer and gate the fit wrongly, so the image runs
+    unguided and telemetry only fills in where it fails.
+
+    Every frame's source and quality (inliers, RMS, agreement with the prior) is logged at DEBUG
+    and summarised in :meth:`summary`.
+    """
+
+    def __init__(self, telemetry: TelemetryMotionSource | None, image: ImageMotionSource | None,
+                 fusion: FusionConfig | None = None) -> None:
         super().__init__()
         self.telemetry = telemetry
         self.image = image
+        self.fusion = fusion or FusionConfig()
+        self.latency_known = True
         self._using: str | None = None
+        self.quality: dict[str, dict[str, list]] = {}     # source -> {'inliers'|'rms_px'|'agreement_px': [...]}
+        self.fallbacks: Counter = Counter()                # why a frame with both fell back to telemetry
 
     def reset(self) -> None:
         for s in (self.telemetry, self.image):
@@ -233,32 +287,96 @@ class AutoMotionSource(CameraMotionSource):
             return
         if self._using is None:
             log.info("camera motion: using %s from frame %d", to, frame_index)
-        elif to == "telemetry":
-            log.info("camera motion: telemetry back at frame %d", frame_index)
-        else:
+        elif to in ("telemetry", "fused") and self._using in ("image", "none") and why != "image fit poor":
+            log.info("camera motion: telemetry back at frame %d (%s)", frame_index, to)
+        elif to in ("image", "none") and why:
             log.warning("camera motion: telemetry unavailable at frame %d (%s); falling back to %s", frame_index, why, to)
+        else:
+            log.info("camera motion: %s from frame %d (%s)", to, frame_index, why)
         self._using = to
 
+    def _poor(self, H, prior) -> tuple[str, str]:
+        """('', '') when the last image fit is good (class docstring), else (kind, why not); kind
+        is 'no fit' | 'residual' | 'disagreement'."""
+        last = self.image.estimator.last
+        if H is None:
+            return "no fit", f"image: {last.reason}"
+        if last.rms_px > self.fusion.max_rms_px:
+            return "residual", f"image residual {last.rms_px:.1f} px > {self.fusion.max_rms_px:g}"
+        if prior is not None and last.agreement_px > self.fusion.max_disagreement_px:
+            return "disagreement", f"image {last.agreement_px:.0f} px from telemetry > {self.fusion.max_disagreement_px:g}"
+        return "", ""
+
+    def _record(self, frame_index: int, source: str) -> None:
+        last = self.image.estimator.last if self.image is not None else None
+        q = self.quality.setdefault(source, {"inliers": [], "rms_px": [], "agreement_px": []})
+        if last is not None and source in ("fused", "image"):
+            q["inliers"].append(last.inliers)
+            q["rms_px"].append(last.rms_px)
+            q["agreement_px"].append(last.agreement_px)
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("camera motion frame %d: %s%s", frame_index, source, "" if last is None or last.H is None else
+                      f" ({last.model} {last.inliers}/{last.tracked} inliers, rms {last.rms_px:.2f} px, "
+                      f"{last.agreement_px:.1f} px from telemetry)")
+
     def _motion(self, frame_index, unix_time, gray_frame):
+        H, src = self._choose(frame_index, unix_time, gray_frame)
+        self._record(frame_index, src)
+        return H, src
+
+    def _choose(self, frame_index, unix_time, gray_frame):
         why = "no telemetry source"
+        H_t = None
         if self.telemetry is not None:
-            H = self.telemetry.homography(unix_time)
-            if H is not None:
-                if self.image is not None and gray_frame is not None:
-                    self.image.push(gray_frame)
-                self._switch("telemetry", frame_index, "")
-                return H, "telemetry"
-            why = self.telemetry.last_reason
-        if self.image is not None and gray_frame is not None:
-            H = self.image.estimator.update(gray_frame)
+            H_t = self.telemetry.homography(unix_time)
+            if H_t is None:
+                why = self.telemetry.last_reason
+        image = self.image if (self.image is not None and gray_frame is not None) else None
+        if H_t is not None:
+            if image is None:
+                self._switch("telemetry", frame_index, "no video")
+                return H_t, "telemetry"
+            prior = H_t if self.latency_known else None
+            H = image.estimator.update(gray_frame, prior=prior)
+            kind, poor = self._poor(H, prior)
+            if not kind:
+                src = "fused" if prior is not None else "image"
+                self._switch(src, frame_index, "image fit good")
+                return H, src
+            self.fallbacks[kind] += 1
+            self._switch("telemetry", frame_index, "image fit poor")
+            return H_t, "telemetry"
+        if image is not None:
+            H = image.estimator.update(gray_frame)
             self._switch("image", frame_index, why)
             if H is not None:
                 return H, "image"
-            self.reasons[f"{why}; image: {self.image.estimator.last.reason}"] += 1
+            self.reasons[f"{why}; image: {image.estimator.last.reason}"] += 1
             return None, "none"
         self._switch("none", frame_index, why)
         self.reasons[why] += 1
         return None, "none"
+
+    def summary(self) -> dict:
+        """counts, reasons, fallbacks to telemetry, and per source the image fit's quality
+        (median inliers, median / p90 RMS residual and agreement with telemetry, px)."""
+        out = super().summary()
+        out["latency_known"] = self.latency_known
+        out["fallbacks_to_telemetry"] = dict(self.fallbacks)
+        qual = {}
+        for src, q in self.quality.items():
+            if not q["inliers"]:
+                continue
+            rms, agree = np.asarray(q["rms_px"], float), np.asarray(q["agreement_px"], float)
+            agree = agree[np.isfinite(agree)]
+            qual[src] = {
+                "inliers_p50": float(np.median(q["inliers"])),
+                "rms_px_p50": float(np.nanmedian(rms)), "rms_px_p90": float(np.nanpercentile(rms, 90)),
+                "agreement_px_p50": float(np.median(agree)) if len(agree) else None,
+                "agreement_px_p90": float(np.percentile(agree, 90)) if len(agree) else None,
+            }
+        out["quality"] = qual
+        return out
 
 
 def make_cmc_source(
@@ -270,6 +388,7 @@ def make_cmc_source(
     image_config: ImageMotionConfig | None = None,
     use_translation: bool = True,
     min_height_m: float = 1.0,
+    fusion: FusionConfig | None = None,
 ) -> CameraMotionSource:
     """Build a CMC source by name ('auto', 'image', 'none', 'telemetry' or a registered one).
 
@@ -293,5 +412,5 @@ def make_cmc_source(
         t = tel() if (pose_provider is not None and camera is not None) else None
         if t is None:
             log.info("camera motion auto: no telemetry/camera given; image only")
-        return AutoMotionSource(t, ImageMotionSource(image_config, camera=camera))
+        return AutoMotionSource(t, ImageMotionSource(image_config, camera=camera), fusion)
     return _REGISTRY[name]()

@@ -16,6 +16,32 @@ Accepted when ≥ ``min_inliers`` inliers and an inlier ratio ≥ ``min_inlier_r
 ``None`` (the caller then uses no compensation). Moving objects are the outliers RANSAC removes;
 the estimate assumes the background dominates the image.
 
+**With a prior** (``update(frame, prior=H_p)``, the telemetry homography of the ``auto`` source,
+dmtrack.geometry.cmc): the prior steers the search and gates the matches —
+
+a. LK starts at the prior's prediction ``x̂₁ = H_p x₀`` of every corner
+   (``cv2.OPTFLOW_USE_INITIAL_FLOW``) and, as the remaining motion is only the prior's error,
+   searches ``prior_lk_levels`` pyramid levels instead of ``lk_levels`` (cheaper, and large
+   rotations no longer exceed the pyramid's reach);
+b. a match farther than ``prior_gate_px`` (full-resolution px) from ``x̂₁`` is an outlier before
+   any fit (movers, repeated texture, LK slipping on blur);
+c. the fit is RANSAC ``H`` with ≥ ``min_inliers`` gated matches, else a RANSAC similarity
+   (``cv2.estimateAffinePartial2D``: rotation, scale, shift; 4 dof, stable with few points) with ≥
+   ``min_fit_points``;
+d. quality: inliers, inlier ratio (over the LK-tracked points, so a mover filling the view that the
+   gate removes lowers it), RMS residual, and ``agreement_px``, the RMS distance between ``H`` and
+   ``H_p`` over a 3×3 grid of the frame. The caller's fusion rule reads these.
+
+Where the scene is not a plane (oblique views, buildings, trees) one homography is exact only for
+the points of one plane (or for a pure rotation); elsewhere the residual is parallax,
+``≈ f · |t_⊥| · |1/Z − 1/Z_plane|`` px for a camera shift ``t_⊥`` between frames (a few px at
+30 fps for a drone 50 m up at 10 m/s over 20 m buildings). RANSAC keeps the dominant plane (the
+ground, which carries most corners) and ``ransac_px`` (3 px) absorbs the parallax below it; the
+prior gate (b) is wide enough (24 px) not to remove it. The telemetry prior is the
+ground-plane-induced homography (height above ground, dmtrack.geometry.homography), so prior and
+fit describe the same plane and ``agreement_px`` compares like with like; what parallax remains
+reaches the tracker as measurement noise, which its association gate covers.
+
 A frame costs two halvings, one LK pass, one RANSAC and now and then a corner detection: a few
 ms at 1280×720 on one thread, about a sixth of the previous 0.5-scale, 300-corner, every-frame
 detection settings (bench/bench_cmc.py --image-only, bench/RESULTS_core.md). ``push(frame)`` stores a frame without
@@ -31,7 +57,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ImageMotionConfig", "ImageMotionEstimator", "ImageMotionResult"]
+__all__ = ["ImageMotionConfig", "ImageMotionEstimator", "ImageMotionResult", "grid_distance"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +76,12 @@ class ImageMotionConfig:
     ransac_px         float  RANSAC reprojection threshold in full-resolution pixels
     min_inliers       int    fewer inliers → None
     min_inlier_ratio  float  inliers / tracked below this → None
+    prior_gate_px     float  with a prior: matches farther than this from the prior's prediction (full-
+                             resolution px) are outliers before the fit (module docstring, b); it must
+                             exceed the prior's error (latency error × image speed, attitude bias)
+    prior_lk_levels   int    pyramid levels above the base when LK starts at the prior's prediction
+    min_fit_points    int    with a prior and fewer than min_inliers gated matches, a similarity is
+                             fitted from at least this many (fewer → None)
     redetect_ratio    float  the RANSAC inliers of this frame are the next frame's points (tracked on,
                              not detected again) while at least redetect_ratio × max_corners remain;
                              below that, corners are detected afresh. 0 detects every frame (slower:
@@ -68,21 +100,27 @@ class ImageMotionConfig:
     ransac_px: float = 3.0
     min_inliers: int = 20
     min_inlier_ratio: float = 0.25
+    prior_gate_px: float = 24.0
+    prior_lk_levels: int = 1
+    min_fit_points: int = 8
     redetect_ratio: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.scale <= 1:
             raise ValueError(f"ImageMotionConfig.scale must be in (0, 1], got {self.scale!r}")
-        for name in ("max_corners", "block_size", "lk_win", "min_inliers"):
+        for name in ("max_corners", "block_size", "lk_win", "min_inliers", "min_fit_points"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"ImageMotionConfig.{name} must be >= 1, got {getattr(self, name)!r}")
-        if self.lk_levels < 0:
-            raise ValueError(f"ImageMotionConfig.lk_levels must be >= 0, got {self.lk_levels!r}")
+        for name in ("lk_levels", "prior_lk_levels"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"ImageMotionConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("quality_level", "min_inlier_ratio"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"ImageMotionConfig.{name} must be in (0, 1], got {getattr(self, name)!r}")
         if not 0 <= self.redetect_ratio <= 1:
             raise ValueError(f"ImageMotionConfig.redetect_ratio must be in [0, 1], got {self.redetect_ratio!r}")
+        if self.prior_gate_px <= 0:
+            raise ValueError(f"ImageMotionConfig.prior_gate_px must be > 0, got {self.prior_gate_px!r}")
         for name in ("min_distance", "fb_max_px", "ransac_px"):
             if getattr(self, name) < 0:
                 raise ValueError(f"ImageMotionConfig.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -98,6 +136,10 @@ class ImageMotionResult:
     inliers    int            RANSAC inliers
     rms_px     float          RMS reprojection error of the inliers, full-resolution px (nan if none)
     reason     str            'ok' or why H is None
+    model      str            'homography' | 'similarity' (few matches, with a prior) | '' (no fit)
+    agreement_px float        RMS distance of H from the prior over a 3×3 grid of the frame, full-
+                              resolution px (nan without a prior or without H)
+    prior      bool           whether a prior steered this estimate
     """
 
     H: np.ndarray | None
@@ -106,10 +148,24 @@ class ImageMotionResult:
     inliers: int = 0
     rms_px: float = float("nan")
     reason: str = "ok"
+    model: str = ""
+    agreement_px: float = float("nan")
+    prior: bool = False
 
     @property
     def inlier_ratio(self) -> float:
         return self.inliers / self.tracked if self.tracked else 0.0
+
+
+def grid_distance(H_a: np.ndarray, H_b: np.ndarray, shape: tuple) -> float:
+    """RMS distance (px) between two homographies' images of a 3×3 grid at 10/50/90 % of a frame
+    of ``shape`` (h, w, ...): how far apart they put the scene, in the units the tracker sees."""
+    h, w = shape[:2]
+    gx, gy = np.meshgrid(np.array([0.1, 0.5, 0.9]) * w, np.array([0.1, 0.5, 0.9]) * h)
+    g = np.stack([gx.ravel(), gy.ravel(), np.ones(9)], axis=1)              # (9, 3)
+    a, b = g @ np.asarray(H_a, float).T, g @ np.asarray(H_b, float).T
+    d = a[:, :2] / a[:, 2:3] - b[:, :2] / b[:, 2:3]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
 
 class ImageMotionEstimator:
@@ -140,6 +196,7 @@ class ImageMotionEstimator:
             maxLevel=c.lk_levels,
             criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
         )
+        self._lk_prior = dict(self._lk, maxLevel=c.prior_lk_levels, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
 
     def reset(self) -> None:
         self._prev_small = self._prev_raw = self._prev_pts = None
@@ -207,10 +264,28 @@ class ImageMotionEstimator:
         self._prev_raw, self._prev_small, self._prev_pts, self._prev_shape = f, None, None, f.shape[:2]
 
     # -- estimate -------------------------------------------------------------------------------------
-    def update(self, gray_frame) -> np.ndarray | None:
-        """H (3, 3) mapping the previous frame's pixels to this frame's, or None (see ``last.reason``)."""
+    def _predict(self, prior: np.ndarray, pts_small: np.ndarray) -> np.ndarray:
+        """The prior's prediction (P, 1, 2) float32, at the processing scale and in the image's own
+        (distorted) pixels, of points (P, 1, 2) of the previous frame: LK's initial guesses."""
+        s = self.config.scale
+        p = pts_small.reshape(-1, 2).astype(np.float64) / s
+        if self.camera is not None:
+            p = self.camera.undistort_pixels(p)
+        q = np.concatenate([p, np.ones((len(p), 1))], axis=1) @ np.asarray(prior, float).T
+        q = q[:, :2] / q[:, 2:3]
+        if self.camera is not None:
+            q = self.camera.distort_pixels(q)
+        return (q * s).astype(np.float32).reshape(-1, 1, 2)
+
+    def update(self, gray_frame, prior: np.ndarray | None = None) -> np.ndarray | None:
+        """H (3, 3) mapping the previous frame's pixels to this frame's, or None (see ``last.reason``).
+
+        prior: optional (3, 3) guess of H (undistorted full-resolution px, e.g. from telemetry):
+        steers LK, gates the matches and allows a similarity fit from few of them (module docstring)."""
         cv2 = self._cv2
         c = self.config
+        if prior is not None and not np.all(np.isfinite(prior)):
+            prior = None
         f = self._check(gray_frame)
         if f is None:
             return None
@@ -232,9 +307,13 @@ class ImageMotionEstimator:
             self.last = ImageMotionResult(None, reason="first")
             return None
         n_corners = 0 if prev_pts is None else len(prev_pts)
-        if n_corners < c.min_inliers:
+        if n_corners < (c.min_fit_points if prior is not None else c.min_inliers):
             return self._reject(n_corners, 0, 0, f"only {n_corners} corners (textureless frame?)")
-        nxt, st, _err = cv2.calcOpticalFlowPyrLK(prev_small, small, prev_pts, None, **self._lk)
+        if prior is not None:
+            guess = self._predict(prior, prev_pts)
+            nxt, st, _err = cv2.calcOpticalFlowPyrLK(prev_small, small, prev_pts, guess, **self._lk_prior)
+        else:
+            nxt, st, _err = cv2.calcOpticalFlowPyrLK(prev_small, small, prev_pts, None, **self._lk)
         ok = st.reshape(-1) == 1
         if c.fb_max_px > 0 and np.any(ok):
             back, st2, _ = cv2.calcOpticalFlowPyrLK(small, prev_small, nxt, None, **self._lk)
@@ -243,35 +322,55 @@ class ImageMotionEstimator:
         p0 = prev_pts.reshape(-1, 2)[ok]
         p1 = nxt.reshape(-1, 2)[ok]
         n_tracked = len(p0)
-        if n_tracked < c.min_inliers:
-            return self._reject(n_corners, n_tracked, 0, f"only {n_tracked} corners tracked")
+        has_prior = prior is not None
+        need = c.min_fit_points if has_prior else c.min_inliers
+        if n_tracked < need:
+            return self._reject(n_corners, n_tracked, 0, f"only {n_tracked} corners tracked", has_prior)
         s = c.scale
         p0 = p0.astype(np.float64) / s                                # (P, 2) full-resolution px
         p1 = p1.astype(np.float64) / s
         if self.camera is not None:
             p0 = self.camera.undistort_pixels(p0)
             p1 = self.camera.undistort_pixels(p1)
-        H, mask = cv2.findHomography(p0, p1, cv2.RANSAC, c.ransac_px)
+        keep = np.ones(n_tracked, bool)                               # matches that enter the fit
+        if has_prior:
+            q = np.concatenate([p0, np.ones((n_tracked, 1))], axis=1) @ np.asarray(prior, float).T
+            keep = np.linalg.norm(q[:, :2] / q[:, 2:3] - p1, axis=1) <= c.prior_gate_px
+        n_keep = int(keep.sum())
+        model = "homography"
+        if n_keep >= c.min_inliers:
+            H, mask = cv2.findHomography(p0[keep], p1[keep], cv2.RANSAC, c.ransac_px)
+        elif has_prior and n_keep >= c.min_fit_points:
+            model = "similarity"
+            A, mask = cv2.estimateAffinePartial2D(p0[keep], p1[keep], method=cv2.RANSAC,
+                                                  ransacReprojThreshold=c.ransac_px)
+            H = None if A is None else np.vstack([A, [0.0, 0.0, 1.0]])
+        else:
+            return self._reject(n_corners, n_tracked, 0, f"only {n_keep}/{n_tracked} matches agree with the prior",
+                                has_prior)
         if H is None or not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-12:
-            return self._reject(n_corners, n_tracked, 0, "RANSAC found no homography")
-        inl = mask.reshape(-1).astype(bool)
+            return self._reject(n_corners, n_tracked, 0, f"RANSAC found no {model}", has_prior)
+        inl = np.zeros(n_tracked, bool)
+        inl[np.flatnonzero(keep)] = mask.reshape(-1).astype(bool)
         n_in = int(inl.sum())
-        if n_in < c.min_inliers or n_in / n_tracked < c.min_inlier_ratio:
-            return self._reject(n_corners, n_tracked, n_in, f"{n_in}/{n_tracked} inliers")
+        min_in = c.min_fit_points if model == "similarity" else c.min_inliers
+        if n_in < min_in or n_in / n_tracked < c.min_inlier_ratio:
+            return self._reject(n_corners, n_tracked, n_in, f"{n_in}/{n_tracked} inliers", has_prior)
         H = H / H[2, 2]
         if n_in >= c.redetect_ratio * c.max_corners and c.redetect_ratio > 0:
             self._prev_pts = nxt.reshape(-1, 1, 2)[ok][inl]          # tracked on into the next frame
         q = np.concatenate([p0[inl], np.ones((n_in, 1))], axis=1) @ H.T
         res = q[:, :2] / q[:, 2:3] - p1[inl]                          # (n_in, 2) px
         rms = float(np.sqrt(np.mean(np.sum(res * res, axis=1))))
+        agree = grid_distance(H, prior, f.shape) if has_prior else float("nan")
         self.counts["ok"] += 1
-        self.last = ImageMotionResult(H, n_corners, n_tracked, n_in, rms, "ok")
+        self.last = ImageMotionResult(H, n_corners, n_tracked, n_in, rms, "ok", model, agree, has_prior)
         return H
 
-    def _reject(self, corners, tracked, inliers, why: str) -> None:
+    def _reject(self, corners, tracked, inliers, why: str, prior: bool = False) -> None:
         self.counts["rejected"] += 1
         n = self.counts["rejected"]
         if n == 1 or n % 100 == 0:
             log.info("image CMC: no estimate (%s) (rejected: %d)", why, n)
-        self.last = ImageMotionResult(None, corners, tracked, inliers, float("nan"), why)
+        self.last = ImageMotionResult(None, corners, tracked, inliers, float("nan"), why, prior=prior)
         return None
