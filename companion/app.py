@@ -233,6 +233,10 @@ class Companion:
             from dmtrack.geometry.latency import LatencyEstimator
 
             self.latency_estimator = LatencyEstimator(self.store.pose_at, camera)
+            # until an estimate is adopted a telemetry prior would be timed with a guessed delay:
+            # the auto source registers the images unguided meanwhile (AutoMotionSource)
+            if camera.latency_s is None and hasattr(self.cmc, "latency_known"):
+                self.cmc.latency_known = False
         self.stream_config, video_info = self._stream_settings()
         self.identity = CameraIdentity(sysid=config.sysid, compid=config.compid,
                                        resolution=(camera.width, camera.height), heartbeat_type=config.heartbeat_type,
@@ -793,6 +797,7 @@ class Companion:
             "capture_latency_s": self.latency,
             "latency_estimate": None if self.latency_estimator is None else self.latency_estimator.summary(),
             "cmc_sources": dict(s.cmc_sources),
+            "cmc": self.cmc.summary(),
             "detector_errors": int(getattr(self.detector, "errors", 0) or 0),
             "commands": self.commands.summary(),
             "selection_events": s.selection_events,

@@ -108,7 +108,10 @@ class FramePipeline:
         self._distorted = camera is not None and camera.has_distortion
 
     def set_latency(self, latency_s: float) -> None:
+        """Adopt a capture latency (here and in the CMC); the fused CMC may now use telemetry as its prior."""
         self.latency_s = float(latency_s)
+        if hasattr(self.cmc, "latency_known"):
+            self.cmc.latency_known = True
         for source in (self.cmc, getattr(self.cmc, "telemetry", None)):
             if source is not None and hasattr(source, "latency_s"):
                 source.latency_s = self.latency_s

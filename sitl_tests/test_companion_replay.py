@@ -139,7 +139,11 @@ def test_outputs_are_complete(replay):
     out, summary, _, _ = replay
     tracks = read_mot_results(out / "tracks.txt")
     assert tracks.num_frames == 240 and summary["frames"] == 240
-    assert summary["cmc_sources"].get("telemetry", 0) >= 239
+    # every frame but the first compensated: the image alone until the capture latency is
+    # estimated (camera.yaml has none), then fused with telemetry (AutoMotionSource)
+    src = summary["cmc_sources"]
+    assert src.get("image", 0) + src.get("fused", 0) + src.get("telemetry", 0) >= 239, src
+    assert src.get("fused", 0) >= 120 and summary["cmc"]["latency_known"], src
     assert json.loads((out / "summary.json").read_text())["frames"] == 240
 
 
