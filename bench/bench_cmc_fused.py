@@ -13,6 +13,13 @@ replaying the recording with ``dets:det.txt --cmc auto --latency auto`` (sitl_te
 as ``--recording``). Scored with TrackEval (dmtrack.eval) per recording; the last row is the mean
 over the split's recordings.
 CMC ms/frame is track_offline's wall time of the CMC step (decoding excluded), one OpenCV thread.
+
+    python bench/bench_cmc_fused.py --timing bench/out/suite_test_fused/00_city_drift_clean_30fps_video
+
+``--timing REC``: the CPU time of this thread (``time.thread_time``: what a frame costs, not what
+the 2 shared cores of this machine let it take in wall time) of ``motion_for_frame`` per frame for
+the telemetry, image and auto (fused) sources over REC's video, decoded to gray beforehand
+(decoding excluded), one OpenCV thread, the recording's true capture latency.
 """
 from __future__ import annotations
 
@@ -42,6 +49,44 @@ def companion_run(rec: Path, res_dir: Path) -> dict:
     return run_recording(rec, res_dir, cmc="auto", latency="auto")
 
 
+def timing(rec: Path, frames: int = 150) -> dict:
+    """CPU ms per frame (mean, p90) of each CMC source over ``rec`` (module docstring)."""
+    import time
+
+    import cv2
+    import numpy as np
+
+    from companion.sources.frames_csv import read_frames_csv
+    from dmtrack.geometry.camera import load_camera_yaml
+    from dmtrack.geometry.cmc import make_cmc_source
+    from mav.logs import load_tlog_store
+    from mav.poses import StorePoseProvider
+
+    cap = cv2.VideoCapture(str(rec / "video.mp4"))
+    grays = []
+    while len(grays) < frames:
+        ok, img = cap.read()
+        if not ok:
+            break
+        grays.append(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    times = read_frames_csv(rec / "frames.csv")
+    camera = load_camera_yaml(rec / "camera.yaml")
+    provider = StorePoseProvider(load_tlog_store(rec / "flight.tlog"))
+    delay = json.loads((rec / "meta.json").read_text())["capture_delay_s"]
+    out = {"frames": len(grays), "size": f"{grays[0].shape[1]}x{grays[0].shape[0]}"}
+    for name in ("telemetry", "image", "auto"):
+        src = make_cmc_source(name, pose_provider=provider, camera=camera, latency_s=delay)
+        ms = []
+        for k, g in enumerate(grays):
+            t0 = time.thread_time()
+            src.motion_for_frame(k + 1, float(times[k]), g)
+            ms.append(1000 * (time.thread_time() - t0))
+        out[name] = {"ms_mean": float(np.mean(ms[1:])), "ms_p90": float(np.percentile(ms[1:], 90)),
+                     "frames": dict(src.counts)}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     import cv2
 
@@ -55,7 +100,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", choices=("tune", "test"), default="test")
     p.add_argument("--extra", type=Path, nargs="*", default=[], help="more folders of recordings (any seed)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "cmc_fused.json")
+    p.add_argument("--timing", type=Path, default=None, help="only the CPU cost per frame on this recording")
     a = p.parse_args(argv)
+    if a.timing is not None:
+        t = timing(a.timing)
+        print(f"CMC CPU time per frame, {t['size']}, {t['frames']} frames, one thread ({a.timing.name}):")
+        print("| source | ms/frame mean | p90 | frames |")
+        print("| --- | ---: | ---: | --- |")
+        for name in ("telemetry", "image", "auto"):
+            print(f"| {name} | {t[name]['ms_mean']:.2f} | {t[name]['ms_p90']:.2f} | {t[name]['frames']} |")
+        return 0
     need = ("video.mp4", "flight.tlog", "frames.csv", "camera.yaml", "det.txt", "meta.json")
     lo, hi = SPLITS[a.split]
     recs = []
