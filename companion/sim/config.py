@@ -239,6 +239,9 @@ class RenderSpec:
     crf               libx264 constant rate factor (higher = smaller file)
     x264_preset       libx264 speed preset
     texture_m_per_px  ground texture resolution (coarsened automatically for big areas)
+    texture_contrast  scale of the ground texture's deviation from its mean grey (1: as drawn;
+                      0.05: water / fog / a uniform field, where image registration finds little
+                      but sensor noise and compression artefacts to lock on)
     """
 
     motion_blur: bool = False
@@ -247,6 +250,15 @@ class RenderSpec:
     crf: int = 28
     x264_preset: str = "superfast"
     texture_m_per_px: float = 0.08
+    texture_contrast: float = 1.0
+
+    def __post_init__(self):
+        if not 0 <= self.texture_contrast <= 1:
+            raise ValueError(f"render.texture_contrast must be in [0, 1], got {self.texture_contrast!r}")
+        if not 0 <= self.crf <= 51:
+            raise ValueError(f"render.crf must be in [0, 51] (libx264), got {self.crf!r}")
+        if self.exposure_s < 0:
+            raise ValueError(f"render.exposure_s must be >= 0, got {self.exposure_s!r}")
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,10 @@
 | jerky              | drift 3 m/s at 45 m, yaw steps 10° every | fixed, 50° below horizon    | 60 ms |
 |                    | 2.5 s, roll/pitch pulses 5°, vibration   |                             |       |
 |                    | 0.3°, yaw ±6° @ 4 s (9.4°/s)             |                             |       |
+| jerky_water        | as jerky, ground texture contrast 0.04   | as jerky                    | 60 ms |
+|                    | (water, fog: hard image registration)    |                             |       |
+| jerky_blur         | as jerky, 33 ms exposure (motion blur)   | as jerky                    | 60 ms |
+| jerky_lowbitrate   | as jerky, libx264 crf 44 (blocky video)  | as jerky                    | 60 ms |
 
 Every preset is 30 fps, 1280×720, 70° horizontal field of view and the "clean" detector
 (:class:`~companion.sim.config.DetectorNoise`) unless overridden: ``fps=10 | 15 | 30 | 60``,
@@ -145,6 +149,13 @@ PRESETS: dict[str, ScenarioConfig] = {
         render=RenderSpec(motion_blur=True, sensor_noise=3.0),
     ),
 }
+# Hard registration (issue 14): jerky's flight over ground where images are hard to register
+PRESETS["jerky_water"] = replace(PRESETS["jerky"], preset="jerky_water",
+                                 render=replace(PRESETS["jerky"].render, texture_contrast=0.04))
+PRESETS["jerky_blur"] = replace(PRESETS["jerky"], preset="jerky_blur",
+                                render=replace(PRESETS["jerky"].render, exposure_s=0.033))
+PRESETS["jerky_lowbitrate"] = replace(PRESETS["jerky"], preset="jerky_lowbitrate",
+                                      render=replace(PRESETS["jerky"].render, crf=44))
 
 
 def preset_names() -> list[str]:

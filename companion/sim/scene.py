@@ -172,8 +172,10 @@ def _poly(img, pts_px, color):
     cv2.fillConvexPoly(img, np.round(pts_px * (1 << SHIFT)).astype(np.int32), color, cv2.LINE_AA, SHIFT)
 
 
-def render_texture(lay: Layout, res: float, rng: np.random.Generator, max_px: int = 5200) -> GroundTexture:
-    """Draw the layout into a texture of ``res`` m/px (coarsened so no side exceeds max_px)."""
+def render_texture(lay: Layout, res: float, rng: np.random.Generator, max_px: int = 5200,
+                   contrast: float = 1.0) -> GroundTexture:
+    """Draw the layout into a texture of ``res`` m/px (coarsened so no side exceeds max_px);
+    ``contrast`` < 1 pulls every pixel towards the mean colour (low-texture ground, RenderSpec)."""
     n0, n1, e0, e1 = lay.region
     res = max(res, (n1 - n0) / max_px, (e1 - e0) / max_px)
     H = int(math.ceil((n1 - n0) / res)) + 1
@@ -256,5 +258,8 @@ def render_texture(lay: Layout, res: float, rng: np.random.Generator, max_px: in
             b = c + np.array([sn * h, se * h])
             dd = c + np.array([0.0, se * h])
             _poly(img, tex.to_px(np.stack([c, a, b, dd])), (col, col, col))
+    if contrast < 1.0:
+        mean = img.reshape(-1, 3).mean(0)
+        img = np.clip(mean + contrast * (img.astype(np.float32) - mean), 0, 255).astype(np.uint8)
     tex.image = img
     return tex

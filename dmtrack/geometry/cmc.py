@@ -223,13 +223,18 @@ class FusionConfig:
                                3×3 grid of the frame, image_cmc.grid_distance) is not trusted →
                                telemetry; the prior gate (ImageMotionConfig.prior_gate_px) already
                                bounds the matches, this bounds the fitted H where there are none
+    telemetry_sigma_px  float  σ of the telemetry homography's error at the grid points (px, per frame
+                               pair, latency known); with a good image fit the two are blended point by
+                               point with weights 1/σ² (σ_image² = rms² · 8 / inliers, the fit's
+                               prediction variance for 8 dof); inf: the image fit alone
     """
 
     max_rms_px: float = 2.5
     max_disagreement_px: float = 30.0
+    telemetry_sigma_px: float = float("inf")
 
     def __post_init__(self) -> None:
-        for name in ("max_rms_px", "max_disagreement_px"):
+        for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FusionConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -307,6 +312,22 @@ class AutoMotionSource(CameraMotionSource):
             return "disagreement", f"image {last.agreement_px:.0f} px from telemetry > {self.fusion.max_disagreement_px:g}"
         return "", ""
 
+    def _blend(self, H_i: np.ndarray, H_t: np.ndarray, shape: tuple) -> np.ndarray:
+        """The homography through the 1/σ²-weighted means of where H_i and H_t put a 3×3 grid of
+        the frame (FusionConfig.telemetry_sigma_px)."""
+        import cv2
+
+        last = self.image.estimator.last
+        var_i = max(last.rms_px, 0.05) ** 2 * 8.0 / max(last.inliers, 8)
+        w = (1.0 / var_i) / (1.0 / var_i + 1.0 / self.fusion.telemetry_sigma_px ** 2)
+        h, wd = shape[:2]
+        gx, gy = np.meshgrid(np.array([0.1, 0.5, 0.9]) * wd, np.array([0.1, 0.5, 0.9]) * h)
+        g = np.stack([gx.ravel(), gy.ravel(), np.ones(9)], axis=1)
+        a, b = g @ H_i.T, g @ H_t.T
+        x = w * a[:, :2] / a[:, 2:3] + (1 - w) * b[:, :2] / b[:, 2:3]
+        H, _ = cv2.findHomography(g[:, :2], x, 0)
+        return H_i if H is None else H / H[2, 2]
+
     def _record(self, frame_index: int, source: str) -> None:
         last = self.image.estimator.last if self.image is not None else None
         q = self.quality.setdefault(source, {"inliers": [], "rms_px": [], "agreement_px": []})
@@ -342,6 +363,8 @@ class AutoMotionSource(CameraMotionSource):
             if not kind:
                 src = "fused" if prior is not None else "image"
                 self._switch(src, frame_index, "image fit good")
+                if prior is not None and np.isfinite(self.fusion.telemetry_sigma_px):
+                    H = self._blend(H, H_t, gray_frame.shape)
                 return H, src
             self.fallbacks[kind] += 1
             self._switch("telemetry", frame_index, "image fit poor")
