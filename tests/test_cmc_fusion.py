@@ -166,3 +166,26 @@ def test_fusion_config_validation():
         FusionConfig(max_rms_px=0)
     with pytest.raises(ValueError, match="prior_gate_px"):
         ImageMotionConfig(prior_gate_px=0)
+
+
+def test_blend_is_the_weighted_mean_of_image_and_telemetry():
+    """telemetry_sigma_px finite: the fused H puts the frame's grid at the 1/σ²-weighted mean of
+    where the image fit and telemetry put it (σ_image² = rms² · 8 / inliers)."""
+    f0 = texture(12)
+    Ht = known_H(0.5, 10.0, 3.0)
+    prior = shift(4.0, 0.0) @ Ht
+    src = auto([None, prior], fusion=FusionConfig(telemetry_sigma_px=0.3))
+    src.motion_for_frame(1, 0.0, f0)
+    H, name = src.motion_for_frame(2, 0.1, warp(f0, Ht))
+    last = src.image.estimator.last
+    assert name == "fused"
+    var_i = max(last.rms_px, 0.05) ** 2 * 8 / last.inliers
+    w = (1 / var_i) / (1 / var_i + 1 / 0.3 ** 2)
+    assert 0.05 < w < 0.95                              # a real blend, not one of the two
+    pts = np.array([[128.0, 72.0], [640.0, 360.0], [1152.0, 648.0]])
+    q = np.c_[pts, np.ones(3)]
+    def at(M):
+        r = q @ M.T
+        return r[:, :2] / r[:, 2:]
+    expect = w * at(last.H) + (1 - w) * at(prior)
+    assert np.abs(at(H) - expect).max() < 0.05
