@@ -32,8 +32,8 @@ from typing import Callable
 
 import numpy as np
 
-from dmtrack.geometry.homography import TelemetryHomography
-from dmtrack.geometry.image_cmc import ImageMotionConfig, ImageMotionEstimator
+from dmtrack.geometry.homography import TelemetryHomography, apply_homography
+from dmtrack.geometry.image_cmc import ImageMotionConfig, ImageMotionEstimator, grid_points
 
 log = logging.getLogger(__name__)
 
@@ -320,12 +320,9 @@ class AutoMotionSource(CameraMotionSource):
         last = self.image.estimator.last
         var_i = max(last.rms_px, 0.05) ** 2 * 8.0 / max(last.inliers, 8)
         w = (1.0 / var_i) / (1.0 / var_i + 1.0 / self.fusion.telemetry_sigma_px ** 2)
-        h, wd = shape[:2]
-        gx, gy = np.meshgrid(np.array([0.1, 0.5, 0.9]) * wd, np.array([0.1, 0.5, 0.9]) * h)
-        g = np.stack([gx.ravel(), gy.ravel(), np.ones(9)], axis=1)
-        a, b = g @ H_i.T, g @ H_t.T
-        x = w * a[:, :2] / a[:, 2:3] + (1 - w) * b[:, :2] / b[:, 2:3]
-        H, _ = cv2.findHomography(g[:, :2], x, 0)
+        g = grid_points(shape)
+        x = w * apply_homography(H_i, g) + (1 - w) * apply_homography(H_t, g)
+        H, _ = cv2.findHomography(g, x, 0)
         return H_i if H is None else H / H[2, 2]
 
     def _record(self, frame_index: int, source: str) -> None:

@@ -55,9 +55,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dmtrack.geometry.homography import apply_homography
+
 log = logging.getLogger(__name__)
 
-__all__ = ["ImageMotionConfig", "ImageMotionEstimator", "ImageMotionResult", "grid_distance"]
+__all__ = ["ImageMotionConfig", "ImageMotionEstimator", "ImageMotionResult", "grid_distance", "grid_points"]
 
 
 @dataclass(frozen=True)
@@ -157,14 +159,19 @@ class ImageMotionResult:
         return self.inliers / self.tracked if self.tracked else 0.0
 
 
-def grid_distance(H_a: np.ndarray, H_b: np.ndarray, shape: tuple) -> float:
-    """RMS distance (px) between two homographies' images of a 3×3 grid at 10/50/90 % of a frame
-    of ``shape`` (h, w, ...): how far apart they put the scene, in the units the tracker sees."""
+def grid_points(shape: tuple) -> np.ndarray:
+    """(9, 2) px: a 3×3 grid at 10/50/90 % of a frame of ``shape`` (h, w, ...), where homographies
+    are compared and blended."""
     h, w = shape[:2]
     gx, gy = np.meshgrid(np.array([0.1, 0.5, 0.9]) * w, np.array([0.1, 0.5, 0.9]) * h)
-    g = np.stack([gx.ravel(), gy.ravel(), np.ones(9)], axis=1)              # (9, 3)
-    a, b = g @ np.asarray(H_a, float).T, g @ np.asarray(H_b, float).T
-    d = a[:, :2] / a[:, 2:3] - b[:, :2] / b[:, 2:3]
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def grid_distance(H_a: np.ndarray, H_b: np.ndarray, shape: tuple) -> float:
+    """RMS distance (px) between where two homographies put the grid_points of a frame of ``shape``:
+    how far apart they put the scene, in the units the tracker sees."""
+    g = grid_points(shape)
+    d = apply_homography(H_a, g) - apply_homography(H_b, g)
     return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
 
@@ -271,8 +278,7 @@ class ImageMotionEstimator:
         p = pts_small.reshape(-1, 2).astype(np.float64) / s
         if self.camera is not None:
             p = self.camera.undistort_pixels(p)
-        q = np.concatenate([p, np.ones((len(p), 1))], axis=1) @ np.asarray(prior, float).T
-        q = q[:, :2] / q[:, 2:3]
+        q = apply_homography(prior, p)
         if self.camera is not None:
             q = self.camera.distort_pixels(q)
         return (q * s).astype(np.float32).reshape(-1, 1, 2)
@@ -334,8 +340,7 @@ class ImageMotionEstimator:
             p1 = self.camera.undistort_pixels(p1)
         keep = np.ones(n_tracked, bool)                               # matches that enter the fit
         if has_prior:
-            q = np.concatenate([p0, np.ones((n_tracked, 1))], axis=1) @ np.asarray(prior, float).T
-            keep = np.linalg.norm(q[:, :2] / q[:, 2:3] - p1, axis=1) <= c.prior_gate_px
+            keep = np.linalg.norm(apply_homography(prior, p0) - p1, axis=1) <= c.prior_gate_px
         n_keep = int(keep.sum())
         model = "homography"
         if n_keep >= c.min_inliers:
