@@ -171,3 +171,24 @@ def test_trajectories_mode(tmp_path):
     assert paths[0].parent.parent.name == "nadir_000100"
     g = np.loadtxt(paths[1], delimiter=",")
     assert g.shape[1] == 9 and g[:, 0].max() == 30
+
+
+def test_hard_registration_presets_and_texture_contrast():
+    """texture_contrast keeps that share of the drawn texture's deviation from its mean colour (same
+    scenario and seed); jerky_water is jerky with contrast 0.04, the other hard presets change only
+    exposure / crf."""
+    from dataclasses import replace
+
+    base = get_preset("jerky", seed=3, frames=5, width=320, height=180)
+    _, tex1 = build_scenario(base)
+    _, tex2 = build_scenario(base.with_(render=replace(base.render, texture_contrast=0.04)))
+    a, b = tex1.image.astype(float), tex2.image.astype(float)
+    mean = a.reshape(-1, 3).mean(0)
+    assert np.abs((b - mean) - 0.04 * (a - mean)).max() <= 1.0        # uint8 rounding
+    assert PRESETS["jerky_blur"].render.exposure_s == 0.033 and PRESETS["jerky_blur"].render.motion_blur
+    assert PRESETS["jerky_lowbitrate"].render.crf == 44
+    assert replace(PRESETS["jerky_water"], preset="jerky") == replace(
+        PRESETS["jerky"], render=replace(PRESETS["jerky"].render, texture_contrast=0.04))
+    for bad in (dict(texture_contrast=1.5), dict(crf=60), dict(exposure_s=-1.0)):
+        with pytest.raises(ValueError, match="render."):
+            replace(base.render, **bad)

@@ -239,7 +239,7 @@ class RenderSpec:
     crf               libx264 constant rate factor (higher = smaller file)
     x264_preset       libx264 speed preset
     texture_m_per_px  ground texture resolution (coarsened automatically for big areas)
-    texture_contrast  scale of the ground texture's deviation from its mean grey (1: as drawn;
+    texture_contrast  scale of the ground texture's deviation from its mean colour (1: as drawn;
                       0.05: water / fog / a uniform field, where image registration finds little
                       but sensor noise and compression artefacts to lock on)
     """

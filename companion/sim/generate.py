@@ -189,8 +189,8 @@ def build_scenario(cfg: ScenarioConfig, with_texture: bool = True) -> tuple[Scen
             if b is not None:
                 ig.append(b)
         ignored.append(ig)
-    texture = render_texture(layout, cfg.render.texture_m_per_px, rngs["texture"],
-                                                 contrast=cfg.render.texture_contrast) if with_texture else None
+    texture = (render_texture(layout, cfg.render.texture_m_per_px, rngs["texture"], contrast=cfg.render.texture_contrast)
+               if with_texture else None)
     sc = Scenario(cfg, camera, stamps, exposure, t0, t1, traj, cam_pos, cam_R, layout, targets, truth, ignored, rngs)
     return sc, texture
 
