@@ -139,12 +139,19 @@ def test_outputs_are_complete(replay):
     out, summary, _, _ = replay
     tracks = read_mot_results(out / "tracks.txt")
     assert tracks.num_frames == 240 and summary["frames"] == 240
-    # every frame but the first compensated: the image alone until the capture latency is
-    # estimated (camera.yaml has none), then fused with telemetry (AutoMotionSource)
+    # latency given (0.03 s): every frame but the first fused (image fit steered by telemetry)
+    assert summary["cmc_sources"].get("fused", 0) >= 239, summary["cmc_sources"]
+    assert json.loads((out / "summary.json").read_text())["frames"] == 240
+
+
+def test_latency_auto_registers_images_until_the_latency_is_adopted(tmp_path):
+    """--latency auto with no latency_s in camera.yaml: the image alone (no telemetry prior timed
+    with a guessed delay) until the online estimate is adopted, then fused (AutoMotionSource)."""
+    summary = run_recording(REC, tmp_path, latency="auto")
     src = summary["cmc_sources"]
     assert src.get("image", 0) + src.get("fused", 0) + src.get("telemetry", 0) >= 239, src
-    assert src.get("fused", 0) >= 120 and summary["cmc"]["latency_known"], src
-    assert json.loads((out / "summary.json").read_text())["frames"] == 240
+    assert src.get("image", 0) >= 30 and src.get("fused", 0) >= 100, src
+    assert summary["cmc"]["latency_known"] and summary["latency_estimate"] is not None
 
 
 def test_commands_from_a_sender_not_allowed_are_denied(tmp_path):
