@@ -10,8 +10,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from companion.app import AppConfig, Companion
-from companion.app_cli import open_pipeline
+import numpy as np  # noqa: E402
+
+from companion.app import AppConfig, Companion  # noqa: E402
+from companion.app_cli import open_pipeline  # noqa: E402
+from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
 
 
 def run_recording(rec: Path, out: Path, **overrides) -> dict:
@@ -67,3 +70,15 @@ def rewrite_tlog(src: Path, dst: Path, edit) -> None:
             for buf in edit(m, bytes(m.get_msgbuf())):
                 f.write(struct.pack(">Q", int(round(m._timestamp * 1e6))) + buf)
     conn.close()
+
+
+def vehicle_positions(tlog: Path, home: dict):
+    """time -> vehicle NED around ``home`` (lat, lon, alt), from the tlog's GLOBAL_POSITION_INT."""
+    conn = mavutil.mavlink_connection(str(tlog))
+    t, p = [], []
+    while (m := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        t.append(m._timestamp)
+        p.append(geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, home["lat"], home["lon"], home["alt"]))
+    conn.close()
+    t, p = np.array(t), np.array(p, float)
+    return lambda ts: np.array([np.interp(ts, t, p[:, k]) for k in range(3)])

@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +27,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from app_helpers import read_tlog, rewrite_heartbeats, rewrite_tlog, run_recording  # noqa: E402
+from app_helpers import read_tlog, rewrite_heartbeats, rewrite_tlog, run_recording, vehicle_positions  # noqa: E402
 from dmtrack.formats.mot import read_mot_results  # noqa: E402
 from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
 
@@ -240,7 +239,7 @@ def test_follow_target_beacon_from_another_sysid_near_the_target(beacon_run):
     meta = json.loads((REC / "meta.json").read_text())
     home = meta["home"]
     world = np.genfromtxt(REC / "gt_world.csv", delimiter=",", names=True)
-    vehicle = _vehicle_positions(home)
+    vehicle = vehicle_positions(REC / "flight.tlog", home)
     beacons = [m for m in msgs if m.get_type() == "FOLLOW_TARGET"]
     assert len(beacons) >= 0.8 * (STOP_FRAME - SELECT_FRAME), len(beacons)
     rel = []
@@ -276,17 +275,5 @@ def _camera() -> dict:
     import yaml
 
     return yaml.safe_load((REC / "camera.yaml").read_text())
-
-
-def _vehicle_positions(home: dict):
-    """time -> vehicle NED around home, from the tlog's GLOBAL_POSITION_INT."""
-    conn = mavutil.mavlink_connection(str(REC / "flight.tlog"))
-    t, p = [], []
-    while (m := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
-        t.append(m._timestamp)
-        p.append(geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, home["lat"], home["lon"], home["alt"]))
-    conn.close()
-    t, p = np.array(t), np.array(p, float)
-    return lambda ts: np.array([np.interp(ts, t, p[:, k]) for k in range(3)])
 
 

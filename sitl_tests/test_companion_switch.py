@@ -33,7 +33,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from app_helpers import read_tlog, rewrite_heartbeats, run_recording  # noqa: E402
+from app_helpers import read_tlog, rewrite_heartbeats, run_recording, vehicle_positions  # noqa: E402
 from companion.follow import VehicleFollowConfig, follow_velocity  # noqa: E402
 from dmtrack.formats.mot import read_mot_results  # noqa: E402
 from dmtrack.geometry.geodetic import geodetic_to_ned  # noqa: E402
@@ -99,17 +99,6 @@ def gt_state(gid: int):
     return {int(k): (p[i], v[i]) for i, k in enumerate(f)}
 
 
-def vehicle_positions():
-    conn = mavutil.mavlink_connection(str(REC / "flight.tlog"))
-    t, p = [], []
-    while (m := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
-        t.append(m._timestamp)
-        p.append(geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, HOME["lat"], HOME["lon"], HOME["alt"]))
-    conn.close()
-    t, p = np.array(t), np.array(p, float)
-    return lambda ts: np.array([np.interp(ts, t, p[:, k]) for k in range(3)])
-
-
 FOLLOW = 23   # ArduCopter/mode.h enum class Number
 
 
@@ -161,7 +150,7 @@ def test_reported_speeds_never_exceed_the_scenes_fastest_object(switch_run, swit
 def test_after_the_switch_geo_beacon_and_setpoints_are_the_new_targets(switch_run, switch_run_follow):
     _, msgs = switch_run
     second = gt_state(SECOND)
-    vehicle = vehicle_positions()
+    vehicle = vehicle_positions(REC / "flight.tlog", HOME)
     settle = SWITCH_FRAME + 15          # the velocity fit needs velocity_min_span_s (0.3 s) of the new fixes
 
     def rel_error(m, lat, lon, alt):
