@@ -120,7 +120,8 @@ def test_tlog_under_a_bin_folder_is_replayed_not_executed(seeds, tmp_path):
     assert o.rc == 0, o.stderr[-2000:]
     assert "executing" not in o.stdout + o.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["cmc_sources"].get("telemetry", 0) >= fk.SEED_FRAMES - 1
+    cmc = summary["cmc_sources"]                   # the tlog's poses were used: telemetry, or fused with the image
+    assert cmc.get("telemetry", 0) + cmc.get("fused", 0) >= fk.SEED_FRAMES - 1
 
 
 def _companion_with_video(seeds, tmp_path, data: bytes):
