@@ -143,17 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sequences", help="comma-separated folder names (default: all)")
     p.add_argument("--json", help="write the scores and ms/frame here")
     a = p.parse_args(argv)
-    names = [n.strip() for n in a.trackers.split(",") if n.strip()]
-    for n in names:
-        if n not in peers.TRACKERS:
-            p.error(f"unknown tracker {n!r}; valid: {', '.join(peers.TRACKERS)}")
-    runnable = []
-    for n in names:
-        why = peers.available(n)
-        if why:
-            print(f"note: skipped tracker {n}: {why}", file=sys.stderr)
-        else:
-            runnable.append(n)
+    notes: list[str] = []
+    runnable = peers.runnable(a.trackers, p.error, notes)
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
     folder = Path(a.suite) if a.suite else BENCH / "out" / f"suite_{a.split}"
     suite = load_suite(folder, a.split, set(a.sequences.split(",")) if a.sequences else None)
     res_dir = BENCH / "out" / "suite_results" / a.split

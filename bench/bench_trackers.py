@@ -341,17 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     repeats = 1 if a.quick else a.repeats
     notes: list[str] = []
-    names = [n.strip() for n in a.trackers.split(",") if n.strip()]
-    for n in names:
-        if n not in peers.TRACKERS:
-            p.error(f"unknown tracker {n!r}; valid: {', '.join(peers.TRACKERS)}")
-    runnable = []
-    for n in names:
-        why = peers.available(n)
-        if why:
-            notes.append(f"skipped tracker {n}: {why}")
-        else:
-            runnable.append(n)
+    runnable = peers.runnable(a.trackers, p.error, notes)
     seqs = discover(a.quick, repeats, notes)
     if a.sequences:
         wanted = set(a.sequences.split(","))

@@ -196,6 +196,24 @@ def make_tracker(name: str, frame_rate: float, image_size: tuple[int, int] = (12
     raise ValueError(f"unknown tracker {name!r}; valid names: {', '.join(TRACKERS)}")
 
 
+def runnable(spec: str, error, notes: list[str]) -> list[str]:
+    """The comma-separated tracker names of ``spec`` that can be built here. An unknown name is
+    ``error(message)`` (argparse's ``p.error``); one that cannot be built (missing package) is
+    skipped with its reason appended to ``notes``."""
+    names = [n.strip() for n in spec.split(",") if n.strip()]
+    for n in names:
+        if n not in TRACKERS:
+            error(f"unknown tracker {n!r}; valid: {', '.join(TRACKERS)}")
+    out = []
+    for n in names:
+        why = available(n)
+        if why:
+            notes.append(f"skipped tracker {n}: {why}")
+        else:
+            out.append(n)
+    return out
+
+
 def available(name: str) -> str | None:
     """None when ``name`` can be built here, else the reason it cannot (missing package...)."""
     try:
