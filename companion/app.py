@@ -624,13 +624,8 @@ class Companion:
 
     def _global_position(self, pose) -> np.ndarray:
         """The vehicle position in NED around the store's home (its first global fix), where the
-        geolocation is converted to latitude/longitude. LOCAL_POSITION_NED is relative to the EKF
-        origin instead, so local positions are shifted by (global − local) at the same instant."""
-        p = np.asarray(pose.position_ned, float)
-        if pose.position_frame == "global":
-            return p
-        offset = _series_offset(self.store.global_, self.store.local, pose.unix_time)
-        return p if offset is None else p + offset
+        geolocation is converted to latitude/longitude (mav.telemetry.TelemetryStore.position_in_home)."""
+        return self.store.position_in_home(pose)
 
     def _send_due(self, now: float, report=None) -> None:
         from mav.camera_protocol import TrackEntry
@@ -838,26 +833,6 @@ def parse_senders(entries) -> tuple[tuple[int, int | None], ...]:
             raise ValueError(f"allowed sender {e!r}: sysid must be 1..255 and compid 0..255")
         out.append((sysid, compid))
     return tuple(out)
-
-
-def _series_offset(glob, local, t: float, max_gap_s: float = 1.0) -> np.ndarray | None:
-    """(global NED − local NED) near time t: the EKF origin's position in the global series' frame.
-
-    The nearest sample of each series is taken; the local one is moved to the global sample's time
-    with the local velocity, since the two messages are not sampled at the same instant.
-    """
-    if not len(glob) or not len(local):
-        return None
-    ig = int(np.argmin(np.abs(glob.times - t)))
-    il = int(np.argmin(np.abs(local.times - t)))
-    if abs(glob.times[ig] - t) > max_gap_s or abs(local.times[il] - t) > max_gap_s:
-        return None
-    lp = local.values[il, :3]
-    j = il - 1 if il > 0 else il + 1
-    if 0 <= j < len(local) and local.times[j] != local.times[il]:
-        v = (local.values[il, :3] - local.values[j, :3]) / (local.times[il] - local.times[j])
-        lp = lp + v * (glob.times[ig] - local.times[il])
-    return glob.values[ig, :3] - lp
 
 
 def _fps(source) -> float:

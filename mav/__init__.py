@@ -8,6 +8,7 @@ Main entry points (imported lazily, ``from mav import X`` works)::
     MavLink(url, source_system, source_component, replay_speed=None)   mav.connection
     parse_url(url) -> LinkSpec                                          mav.connection
     TelemetryStore(TelemetryConfig()) ; store.handle(msg) ; store.pose_at(t)   mav.telemetry
+    TimeSeries, bracket(series, t, max_gap, hold)                       mav.series (the one hold / gap rule)
     StorePoseProvider(store, frame_clock='autopilot'|'receive')         mav.poses (for dmtrack.geometry.cmc)
     load_tlog_store(path, config) -> TelemetryStore                     mav.logs
     read_ulog(path) / load_ulog_store(path, config)                     mav.logs (needs pyulog)

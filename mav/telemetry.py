@@ -26,13 +26,28 @@ counted (``store.dropped[reason]``, with a logged message naming the message, th
 value) when it is NaN/inf, a zero quaternion, out of order (earlier than the newest sample of its
 series), or a duplicate time.
 
-Queries (:meth:`TelemetryStore.query`): attitude by slerp between the bracketing samples, never
-across a gap longer than ``stale_after_s`` nor across a clock jump (reboot / mapping step: the
-samples carry a *generation* number); a short hold past the newest sample (``max_extrapolate_s``,
-constant body rate). Position and height by linear interpolation. The answer is a
-:class:`PoseQuery` with ``pose`` (``None`` when there is none) and ``reason``.
+Queries (:meth:`TelemetryStore.query`): every series is read at t by the one bracket / hold / gap
+rule of :func:`mav.series.bracket` — interpolated between the two samples around t (slerp for the
+attitude and the gimbal, linear for positions) when they are at most the series' max gap apart and
+of one generation (a reboot / clock-mapping step, or a position jump, starts a new one); held
+within a short ``hold`` before the first and after the newest sample; the attitude alone is
+continued at constant rate past the newest sample instead of held. The parameters per series:
 
-Smoothing (``smooth_attitude``, ``smooth_position``, ``smooth_gimbal``; :class:`SeriesSmoother`,
+==============  =====================  =====================  ===========
+series          max gap                hold                   past newest
+==============  =====================  =====================  ===========
+attitude        stale_after_s          max_extrapolate_s      constant rate
+local, global   position_max_gap_s     max_extrapolate_s      held
+gimbal          gimbal_max_gap_s       gimbal_max_gap_s       held
+==============  =====================  =====================  ===========
+
+The answer is a :class:`PoseQuery` with ``pose`` (``None`` when there is none) and ``reason``.
+Positions are NED: LOCAL_POSITION_NED's around the EKF origin (``position_frame`` 'local', used
+when present) or GLOBAL_POSITION_INT's around ``home``, the first global fix ('global').
+:meth:`TelemetryStore.position_in_home` gives either in the frame of ``home`` (where latitude /
+longitude are converted), shifting a local position by (global − local) at the same instant.
+
+Smoothing (``smooth_attitude``, ``smooth_position``, ``smooth_gimbal``; :class:`mav.smoothing.SeriesSmoother`,
 :mod:`dmtrack.geometry.smoothing`): the samples that are interpolated are first smoothed by a local
 polynomial whose window and degree are chosen per block of samples from the data (leave-one-out
 cross-validation against the raw samples' expected error, from a difference-based noise
@@ -61,6 +76,8 @@ from dmtrack.geometry.camera import GimbalAttitude
 from dmtrack.geometry.geodetic import geodetic_to_ned
 from dmtrack.geometry.poses import CameraPose, quat4_multiply, quat4_to_matrix, slerp4
 from dmtrack.geometry.rotations import euler_to_quat
+from mav.series import TimeSeries, bracket
+from mav.smoothing import SeriesSmoother
 from mav.timesync import AutopilotClock, TimeSyncConfig
 
 log = logging.getLogger(__name__)
@@ -70,7 +87,6 @@ __all__ = [
     "TelemetryStore",
     "PoseQuery",
     "VehicleState",
-    "TimeSeries",
     "REASONS",
     "telemetry_config_from_dict",
     "load_telemetry_config",
@@ -80,12 +96,16 @@ __all__ = [
 REASONS = {
     "ok": "pose available",
     "no_attitude": "no attitude received yet",
-    "before_data": "time is before the first attitude sample",
+    "before_data": "time is before the first attitude sample by more than max_extrapolate_s",
     "stale": "no attitude close enough to the time (after the newest sample by more than max_extrapolate_s)",
     "gap": "attitude samples around the time are further apart than stale_after_s",
     "clock_jump": "a reboot or clock-mapping step lies between the samples around the time",
     "gimbal_stale": "the camera is on a gimbal but no gimbal attitude is close enough to the time",
 }
+
+#: mav.series.bracket reason -> PoseQuery reason of the attitude
+_ATTITUDE_REASONS = {"empty": "no_attitude", "before": "before_data", "after": "stale", "gap": "gap",
+                     "clock_jump": "clock_jump"}
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 GIMBAL_FLAG_YAW_LOCK = 16
@@ -170,244 +190,6 @@ class TelemetryConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"TelemetryConfig.{name} must be an integer >= {lo}, got {v!r}")
-
-
-class TimeSeries:
-    """Bounded, time-sorted samples: times (n,), values (n, width), generation (n,).
-
-    Stored in arrays of 2·capacity; when the end is reached the newest ``capacity`` rows move to
-    the front (amortised O(1) append, contiguous views for ``np.searchsorted``).
-
-    Every sample also has an absolute index (0 for the first ever appended): ``first_index`` is
-    that of ``times[0]``, ``end_index`` one past the newest. A clock step that removes samples
-    (see :meth:`append`) counts in ``cuts`` and leaves the first removed index in ``cut_index``,
-    so that caches keyed by absolute index (:class:`SeriesSmoother`) can drop what it touched.
-    """
-
-    def __init__(self, width: int, capacity: int) -> None:
-        self.capacity = int(capacity)
-        self._t = np.empty(2 * self.capacity)
-        self._v = np.empty((2 * self.capacity, width))
-        self._g = np.empty(2 * self.capacity, dtype=np.int64)
-        self._s = 0
-        self._e = 0
-        self._abs0 = 0          # absolute index of storage row 0
-        self.cuts = 0
-        self.cut_index = 0
-
-    @property
-    def first_index(self) -> int:
-        return self._abs0 + self._s
-
-    @property
-    def end_index(self) -> int:
-        return self._abs0 + self._e
-
-    def __len__(self) -> int:
-        return self._e - self._s
-
-    @property
-    def times(self) -> np.ndarray:
-        return self._t[self._s:self._e]
-
-    @property
-    def values(self) -> np.ndarray:
-        return self._v[self._s:self._e]
-
-    @property
-    def generations(self) -> np.ndarray:
-        return self._g[self._s:self._e]
-
-    def last_time(self) -> float | None:
-        return float(self._t[self._e - 1]) if self._e > self._s else None
-
-    def append(self, t: float, v, generation: int) -> str:
-        """Add a sample. Returns 'ok', 'out_of_order' or 'duplicate' (the last two are not added).
-
-        A sample of a newer generation that is earlier than stored samples (the time base stepped
-        back) first removes the stored samples at or after it.
-        """
-        if self._e > self._s:
-            last = self._t[self._e - 1]
-            if t <= last:
-                if generation != self._g[self._e - 1]:
-                    cut = self._s + int(np.searchsorted(self.times, t, side="left"))
-                    self._e = cut
-                    self.cuts += 1
-                    self.cut_index = self._abs0 + cut
-                elif t == last:
-                    return "duplicate"
-                else:
-                    return "out_of_order"
-        if self._e == len(self._t):
-            keep = min(self.capacity - 1, self._e - self._s)
-            self._t[:keep] = self._t[self._e - keep:self._e]
-            self._v[:keep] = self._v[self._e - keep:self._e]
-            self._g[:keep] = self._g[self._e - keep:self._e]
-            self._abs0 += self._e - keep
-            self._s, self._e = 0, keep
-        self._t[self._e] = t
-        self._v[self._e] = v
-        self._g[self._e] = generation
-        self._e += 1
-        if self._e - self._s > self.capacity:
-            self._s += 1
-        return "ok"
-
-    def bracket(self, t: float) -> int:
-        """Index i (into ``times``) of the first sample later than t (0..n)."""
-        return int(np.searchsorted(self.times, t, side="right"))
-
-
-class SeriesSmoother:
-    """Smoothed rows of a :class:`TimeSeries` (:mod:`dmtrack.geometry.smoothing`), per block of
-    ``block`` rows (absolute indices b·block … (b+1)·block − 1).
-
-    A block's choice is scored over the block and half a block on each side (2·block rows: the
-    choices of neighbouring blocks overlap, and a few noisy residuals do not decide one; this
-    halved the homography error of the 32-row blocks scored alone on the bench suite). A block is
-    *final* once ``max_halfwidth`` newer samples exist after those rows: its window choice and
-    values are computed once (every candidate scored) and cached; they change again only if a clock
-    step removes samples (``TimeSeries.cuts``). The rows after the last final block — the *tail*,
-    at most 1.5·block + max_halfwidth newest samples — are smoothed with what has arrived
-    (one-sided windows at the newest sample: no latency is added) and recomputed once per new
-    sample when queried. The tail takes, per component, the window chosen for the last final
-    block or the raw samples, whichever its newest ``block`` samples score better: a change of
-    regime moves the newest samples towards less smoothing at once, towards more only when a block
-    completes. This keeps the live cost to one small fit per new sample (≈ 0.3-0.7 ms); before any
-    block is final all candidates are scored on the tail.
-
-    kind ``'attitude'``: columns q (0:4), ω (4:7), P (7:11) of TelemetryStore.attitude → q̂ (4,);
-    ``'quaternion'``: q (0:4) without rates (the gimbal's) → q̂ (4,); ``'vector'``: every column.
-    Windows never span a generation change nor two samples more than ``max_gap`` apart (those are
-    not interpolated across either).
-    """
-
-    def __init__(self, series: TimeSeries, kind: str, max_gap: float, block: int, max_halfwidth: int) -> None:
-        from dmtrack.geometry.smoothing import candidates
-
-        if kind not in ("attitude", "quaternion", "vector"):
-            raise ValueError(f"SeriesSmoother kind: {kind!r} is not one of attitude, quaternion, vector")
-        self.series = series
-        self.kind = kind
-        self.max_gap = float(max_gap)
-        self.block = int(block)
-        self.cands = candidates(max_halfwidth)
-        self.M = max(m for _, m in self.cands)
-        self.ext = self.block // 2             # scored rows beyond each side of a block
-        self._final: dict[int, tuple] = {}   # block -> (values (block, d), choice (d,) indices into cands)
-        self._tail: tuple | None = None      # (end_index, choice (d,), first abs row computed, values (n, d))
-        self._cuts = series.cuts
-        self.blocks_computed = 0             # final blocks (every candidate) and tails computed, for tests
-        self.tails_computed = 0
-
-    def _last_final_block(self) -> int:
-        """b of the newest final block ((b+1)·block + ext + M ≤ end_index); −1 when none."""
-        return (self.series.end_index - self.M - self.ext) // self.block - 1
-
-    def row(self, i: int) -> np.ndarray:
-        """Smoothed value of ``series`` row i (index into ``series.times``)."""
-        s = self.series
-        if s.cuts != self._cuts:
-            self._check_cuts()
-        a = s.first_index + int(i)
-        b = a // self.block
-        end = s.end_index
-        if (b + 1) * self.block + self.ext + self.M <= end:     # a final block
-            hit = self._final.get(b)
-            return (hit if hit is not None else self._final_block(b))[0][a - b * self.block]
-        if self._tail is None or self._tail[0] != end:
-            self._tail = (end, *self._compute_tail())
-        if a < self._tail[2]:
-            self._extend_tail()
-        return self._tail[3][a - self._tail[2]]
-
-    def final_time(self) -> float | None:
-        """Newest sample time whose smoothed value is final (None when none is yet)."""
-        s = self.series
-        last = (self._last_final_block() + 1) * self.block - 1   # last row of the last final block
-        return float(s.times[last - s.first_index]) if last >= s.first_index else None
-
-    def _check_cuts(self) -> None:
-        s = self.series
-        if s.cuts == self._cuts:
-            return
-        if s.cuts == self._cuts + 1:   # samples from cut_index on were removed: drop what they were part of
-            for k in [k for k in self._final if (k + 1) * self.block + self.ext + self.M > s.cut_index]:
-                del self._final[k]
-        else:
-            self._final.clear()
-        self._tail = None
-        self._cuts = s.cuts
-
-    def _final_block(self, b: int) -> tuple:
-        hit = self._final.get(b)
-        if hit is None:
-            B, x = self.block, self.ext
-            vals, ch = self._compute(b * B - x, (b + 1) * B + x, self.cands, None)
-            hit = self._final[b] = (vals[x:x + B], ch)
-            self.blocks_computed += 1
-            s = self.series
-            if len(self._final) > s.capacity // self.block + 8:   # evict blocks the ring has dropped
-                for k in [k for k in self._final if (k + 1) * self.block <= s.first_index]:
-                    del self._final[k]
-        return hit
-
-    def _compute_tail(self) -> tuple:
-        """(choice (d,), first abs row computed, values) of the tail: the choice is scored on its newest
-        ``block`` rows (where live queries fall), which are computed; older tail rows only on demand
-        (:meth:`_extend_tail`, the same choice: an answer never depends on what was asked before)."""
-        bf = self._last_final_block()
-        r0 = max((bf + 1) * self.block, self.series.end_index - self.block, self.series.first_index)
-        cands, allowed = self.cands, None
-        prev = self._final.get(bf) if bf >= 0 else None
-        if prev is None and bf >= 0 and bf * self.block >= self.series.first_index:
-            prev = self._final_block(bf)
-        if prev is not None:   # RAW or the last final block's window, per component
-            ch = prev[1]
-            cands = sorted({self.cands[0]} | {self.cands[c] for c in ch}, key=self.cands.index)
-            allowed = np.array([[k == self.cands[0] or k == self.cands[c] for c in ch] for k in cands])
-        vals, ch = self._compute(r0, self.series.end_index, cands, allowed)
-        self.tails_computed += 1
-        return ch, r0, vals
-
-    def _extend_tail(self) -> None:
-        """Compute the tail's older rows (from the last final block on) with the tail's choice."""
-        end, ch, lo, vals = self._tail
-        r0 = max((self._last_final_block() + 1) * self.block, self.series.first_index)
-        cands = sorted({self.cands[c] for c in ch}, key=self.cands.index)
-        allowed = np.array([[k == self.cands[c] for c in ch] for k in cands])
-        older, _ = self._compute(r0, lo, cands, allowed)
-        self._tail = (end, ch, r0, np.concatenate([older, vals]))
-
-    def _compute(self, a0: int, a1: int, cands, allowed) -> tuple:
-        """(values (a1 − a0, d) NaN for rows the ring has dropped, choice (d,) into ``cands``) of
-        absolute rows a0 … a1 − 1, scored together."""
-        from dmtrack.geometry.smoothing import smooth_attitude_rows, smooth_vector_rows
-
-        s = self.series
-        M = max(1, max(m for _, m in cands))                          # RAW alone: m = 0
-        first, end = s.first_index, s.end_index
-        r0, r1 = max(a0, first), min(a1, end)                       # the rows (absolute)
-        lo, hi = max(a0 - M, first), min(a1 + M, end)               # with their windows' context
-        t = s.times[lo - first:hi - first]
-        g = s.generations[lo - first:hi - first]
-        v = s.values[lo - first:hi - first]
-        brk = (np.diff(t) > self.max_gap) | (np.diff(g) != 0)
-        segment = np.concatenate([[0], np.cumsum(brk)])             # (n,) window boundaries
-        rows = np.arange(r0 - lo, r1 - lo)
-        if self.kind == "attitude":
-            est, ch = smooth_attitude_rows(t, segment, v[:, 0:4], v[:, 7:11], rows, cands, allowed)
-        elif self.kind == "quaternion":
-            P = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (len(t), 4))   # no rates: P constant
-            est, ch = smooth_attitude_rows(t, segment, v[:, 0:4], P, rows, cands, allowed)
-        else:
-            est, ch = smooth_vector_rows(t, segment, v, rows, cands, allowed)
-        out = np.full((a1 - a0, est.shape[1]), np.nan)
-        out[r0 - a0:r1 - a0] = est
-        if cands is not self.cands:   # choice as indices into self.cands
-            ch = np.array([self.cands.index(cands[c]) for c in ch])
-        return out, ch
 
 
 @dataclass(frozen=True)
@@ -800,60 +582,35 @@ class TelemetryStore:
         return now - self._last_att_recv > self.config.stale_after_s
 
     def _interp_attitude(self, t: float):
-        s = self.attitude
-        n = len(s)
-        if n == 0:
-            return None, "no_attitude", ""
-        times = s.times
-        i = s.bracket(t)
-        if i == 0:
-            return None, "before_data", f"t = {t:.3f}, first attitude at {times[0]:.3f}"
-        gens = s.generations
-        sm = self._att_smoother
-        q = s.values[:, 0:4] if sm is None else None
-
-        def row(j: int):   # the (smoothed) attitude sample j
-            return q[j].copy() if sm is None else sm.row(j).copy()
-
-        if i == n:
-            dt = t - times[-1]
-            if dt > self.config.max_extrapolate_s:
-                return None, "stale", f"t = {t:.3f} is {dt:.3f} s after the newest attitude ({times[-1]:.3f})"
-            if dt == 0 or n < 2 or gens[-2] != gens[-1] or times[-1] - times[-2] > self.config.stale_after_s:
-                return row(n - 1), "ok", "held"
-            return slerp4(row(n - 2), row(n - 1), (t - times[-2]) / (times[-1] - times[-2])), "ok", "extrapolated"
-        t0, t1 = times[i - 1], times[i]
-        if gens[i - 1] != gens[i]:
-            return None, "clock_jump", f"t = {t:.3f} lies between {t0:.3f} and {t1:.3f} across a reboot/clock step"
-        if t1 - t0 > self.config.stale_after_s:
-            return None, "gap", f"t = {t:.3f}: attitude samples {t0:.3f} and {t1:.3f} are {t1 - t0:.3f} s apart"
-        if t == t0:
-            return row(i - 1), "ok", ""
-        return slerp4(row(i - 1), row(i), (t - t0) / (t1 - t0)), "ok", ""
+        """(q (4,) or None, reason, detail) of the (smoothed) attitude at t (mav.series.bracket:
+        across at most stale_after_s, held max_extrapolate_s before the first sample, continued at
+        constant rate max_extrapolate_s past the newest)."""
+        c = self.config
+        b = bracket(self.attitude, t, c.stale_after_s, c.max_extrapolate_s, extrapolate=True, what="attitude")
+        if not b.ok:
+            return None, _ATTITUDE_REASONS[b.reason], b.detail
+        row = self._row_reader(self.attitude, self._att_smoother, slice(0, 4))
+        if b.i0 == b.i1:
+            return row(b.i0), "ok", b.how
+        return slerp4(row(b.i0), row(b.i1), b.a), "ok", b.how
 
     def _interp_series(self, s: TimeSeries, t: float, max_gap: float, hold: float):
-        """Linear interpolation of a series' (smoothed) rows at t (within max_gap), or the newest/oldest
-        row within hold."""
-        n = len(s)
-        if n == 0:
+        """Linear interpolation of a series' (smoothed) rows at t (mav.series.bracket), or None."""
+        b = bracket(s, t, max_gap, hold)
+        if not b.ok:
             return None
-        times = s.times
-        i = s.bracket(t)
-        sm = self._smoothers.get(id(s))
-        v = s.values if sm is None else None
+        row = self._row_reader(s, self._smoothers.get(id(s)))
+        if b.i0 == b.i1:
+            return row(b.i0)
+        return (1.0 - b.a) * row(b.i0) + b.a * row(b.i1)
 
-        def row(j: int):
-            return v[j].copy() if sm is None else sm.row(j).copy()
-
-        if i == 0:
-            return row(0) if times[0] - t <= hold else None
-        if i == n:
-            return row(n - 1) if t - times[-1] <= hold else None
-        t0, t1 = times[i - 1], times[i]
-        if t1 - t0 > max_gap or s.generations[i - 1] != s.generations[i]:
-            return None
-        a = (t - t0) / (t1 - t0)
-        return (1.0 - a) * row(i - 1) + a * row(i)
+    @staticmethod
+    def _row_reader(s: TimeSeries, smoother, cols=slice(None)):
+        """row(j) -> a copy of sample j's value: the smoother's (its kind's columns) or the raw ``cols``."""
+        if smoother is not None:
+            return lambda j: smoother.row(j).copy()
+        v = s.values[:, cols]
+        return lambda j: v[j].copy()
 
     def _gimbal_at(self, t: float, q_vehicle) -> GimbalAttitude | None:
         """Gimbal attitude at t as an earth-frame GimbalAttitude (flags 64), or None.
@@ -864,19 +621,10 @@ class TelemetryStore:
         vehicle's yaw at t with gimbal samples taken at other times.
         """
         s, gap = self.gimbal, self.config.gimbal_max_gap_s
-        n = len(s)
-        times, vals = s.times, s.values
-        i = s.bracket(t)
-        if i == 0:
-            idx = [0] if times[0] - t <= gap else None
-        elif i == n:
-            idx = [n - 1] if t - times[-1] <= gap else None
-        elif times[i] - times[i - 1] > gap or s.generations[i - 1] != s.generations[i]:
-            idx = None
-        else:
-            idx = [i - 1, i]
-        if idx is None:
+        b = bracket(s, t, gap, gap, what="gimbal attitude")
+        if not b.ok:
             return None
+        times, vals, idx = s.times, s.values, b.rows
         earth = []
         gsm = self._gimbal_smoother
         # a memo entry holds until more samples arrive (stamp), or for good once final (stamp None)
@@ -912,10 +660,7 @@ class TelemetryStore:
             else:
                 qg = vals[j, :4] if gsm is None else gsm.row(j)
             earth.append(qg)
-        if len(earth) == 1:
-            qe = earth[0]
-        else:
-            qe = slerp4(earth[0], earth[1], (t - times[idx[0]]) / (times[idx[1]] - times[idx[0]]))
+        qe = earth[0] if len(earth) == 1 else slerp4(earth[0], earth[1], b.a)
         return GimbalAttitude(q=tuple(float(a) for a in qe), flags=64)
 
     def query(self, unix_time: float) -> PoseQuery:
@@ -956,6 +701,29 @@ class TelemetryStore:
             position_frame=frame,
         )
         return PoseQuery(pose, "ok", detail)
+
+    def position_in_home(self, pose: CameraPose) -> np.ndarray:
+        """(3,) the vehicle position of ``pose`` in NED around ``home`` (the first global fix), the
+        frame in which latitude / longitude are converted (``ned_to_geodetic(*p, *store.home)``).
+
+        'global' poses are in it already. A 'local' position (LOCAL_POSITION_NED, around the EKF
+        origin) is shifted by the EKF origin's position in that frame, o(t) = g(t) − l(t), both
+        series read at the pose's time by the one rule (mav.series.bracket; the offset is constant
+        between EKF resets, so it is also held up to position_max_gap_s past either series' end).
+        Without a global position near t (or before any fix: ``home`` None) the local position is
+        returned as it is.
+        """
+        p = np.asarray(pose.position_ned, dtype=np.float64)
+        if pose.position_frame == "global":
+            return p
+        c = self.config
+        with self._lock:
+            gap = c.position_max_gap_s
+            glob = self._interp_series(self.global_, pose.unix_time, gap, gap)
+            local = self._interp_series(self.local, pose.unix_time, gap, gap)
+        if glob is None or local is None:
+            return p
+        return p + (glob[:3] - local)
 
     def pose_at(self, unix_time: float) -> CameraPose | None:
         """Pose at a UNIX time, or None (the reason is in ``last_reason`` / ``last_detail``)."""

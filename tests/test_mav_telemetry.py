@@ -69,7 +69,10 @@ def test_reasons_before_after_and_stale():
     assert store.pose_at(OFFSET) is None and store.last_reason == "no_attitude"
     feed_flight(store, seconds=2.0)
     first, last = store.time_range()
-    assert store.pose_at(first - 0.1) is None and store.last_reason == "before_data"
+    # the one hold rule (mav.series.bracket): the first sample is held max_extrapolate_s (0.25 s)
+    # before it as the newest is after it (until the split, any time before it was 'before_data')
+    assert store.pose_at(first - 0.1) is not None and store.last_detail == "held"
+    assert store.pose_at(first - 0.3) is None and store.last_reason == "before_data"
     assert store.pose_at(last + 0.1) is not None and store.last_detail == "extrapolated"
     assert store.pose_at(last + 0.3) is None and store.last_reason == "stale"
     assert not store.is_stale(now=last + 0.02 + 0.4)   # last received at last + 0.02
