@@ -62,6 +62,8 @@ Rules, in the order they are applied to each message (``handle(msg, now)``):
    MAV_CMD_REQUEST_MESSAGE          1 msg id (``requestable``: 259, 275,    ACCEPTED, RequestMessage;
                                     276, 350 …), 2.. passed on in the event queued in the schedule
    MAV_CMD_REQUEST_CAMERA_INFO.     1 (0/1)                                 as REQUEST_MESSAGE(259)
+                                    (259 also queues VIDEO_STREAM_INFORMATION when 269 is requestable,
+                                    i.e. with a stream: MAVSDK asks for it only every 20 s)
    MAV_CMD_GET_MESSAGE_INTERVAL     1 msg id                                ACCEPTED + MESSAGE_INTERVAL
    MAV_CMD_SET_MESSAGE_INTERVAL     1 msg id (275, 276, 350), 2 interval    ACCEPTED, SetInterval;
                                     µs (>0, 0 default, -1 disable)          applied to the schedule
@@ -612,6 +614,10 @@ class CommandHandler:
         if mid not in self.config.requestable:
             raise _Deny(Reason.MESSAGE_NOT_SUPPORTED, f"message {mid} cannot be requested (only {self.config.requestable})")
         self.schedule.request(mid)
+        if mid == mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION and mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION in self.config.requestable:
+            # a camera with a stream sends its VIDEO_STREAM_INFORMATION right after: MAVSDK's Camera
+            # plugin only asks for it every 20 s (camera_impl.cpp, CameraImpl::request_slower)
+            self.schedule.request(mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION)
         return _Outcome(ACCEPTED, event=RequestMessage(mid, sender=src, params=tuple(float(v) for v in p[1:])))
 
     def _request_camera_information(self, p, src, broadcast) -> _Outcome:
