@@ -291,6 +291,7 @@ class Companion:
         self._result = FrameResult(0, None, [], [])
         self._image_size = (camera.width, camera.height)
         self._vehicle_hb = None
+        self._last_heard = None          # record stamp of the newest message handled (replay link state)
         self._pending_msg = None
         self._now = 0.0
         self._last_timesync = -math.inf
@@ -543,6 +544,7 @@ class Companion:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             return
+        self._last_heard = getattr(msg, "_timestamp", now)
         self.store.handle(msg)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if self.streams is not None:
@@ -591,12 +593,16 @@ class Companion:
             return Resolution.FAILED, Reason.NOT_READY
         r = self._result
         tracks = r.tracks + r.lost
+        previous = self.target.selected_id
         chosen = self.target.select(select, tracks, [r.display[t.track_id] for t in tracks], self._image_size,
                                     now=self._now)
         self.stats.selection_events.append({"frame": self._frame_index, "event": select.kind,
                                             "selected": chosen})
         if chosen is None:
             return Resolution.NOTHING_THERE, Reason.NOTHING_THERE
+        if previous is not None and chosen != previous:   # the old target's rates / velocity end here
+            self.follower.stop("selection replaced", self.clock.now(), self._vehicle_hb, self._boot_ms())
+            self.gimbal_controller.reset()
         self._follow_suspended = False
         log.info("frame %d: target %d selected by %s", self._frame_index, chosen, select.kind)
         return Resolution.SELECTED
@@ -713,7 +719,11 @@ class Companion:
             return
         follower = self.follower
         last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
-        link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
+        if self.config.replay:   # the link's silence on the replay clock (record stamps of what was handled)
+            link_ok = (self.link is not None and self._last_heard is not None
+                       and now - self._last_heard <= self.link.config.link_timeout_s)
+        else:
+            link_ok = bool(self.link is not None and self.link.link_ok)
         decision = self.gate.check(GateInputs(not self._follow_suspended, link_ok, self._vehicle_hb,
                                               last_att, status.state.value), now)
         self.stats.follow[decision.reason.name] += 1

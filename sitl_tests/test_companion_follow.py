@@ -88,9 +88,10 @@ def moving(m) -> bool:
     return True
 
 
-def check_stopped(msgs, reason: str, t_event: float, within_s: float, zeros: set) -> float:
+def check_stopped(msgs, reason: str, t_event: float, within_s: float, zeros: set, resumes: bool = False) -> float:
     """Following ended for ``reason``: STATUSTEXT "follow stopped: <reason>" within ``within_s`` of
-    the event, the zero commands of ``zeros`` at that step, nothing moving from then on."""
+    the event, the zero commands of ``zeros`` at that step, nothing moving from then on (unless
+    ``resumes``: a new target is followed after the stop)."""
     texts = [m for m in msgs if m.get_type() == "STATUSTEXT" and m.text == f"follow stopped: {reason}"]
     assert len(texts) == 1, [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
     t_stop = texts[0]._timestamp
@@ -104,7 +105,8 @@ def check_stopped(msgs, reason: str, t_event: float, within_s: float, zeros: set
     if not zeros:
         assert not [m for m in before if m._timestamp == t_stop and not moving(m)]
     after = follow_msgs(msgs[idx + 1:])
-    assert not [m for m in after if moving(m)], [(m.get_type(), frame_of(m._timestamp)) for m in after if moving(m)]
+    if not resumes:
+        assert not [m for m in after if moving(m)], [(m.get_type(), frame_of(m._timestamp)) for m in after if moving(m)]
     return t_stop
 
 
@@ -137,12 +139,46 @@ def _drop_detections_after(src: Path, dst: Path, frame: int) -> None:
     dst.write_text("\n".join(lines) + "\n")
 
 
+def _inject(src: Path, dst: Path, t_event: float, msg, mav) -> None:
+    """Copy a tlog with ``msg`` (packed by ``mav``) recorded right after the first record at t_event."""
+    done = []
+
+    def edit(m, buf):
+        if not done and m._timestamp >= t_event:
+            done.append(True)
+            return [buf, msg.pack(mav)]
+        return [buf]
+
+    rewrite_tlog(src, dst, edit)
+    assert done
+
+
 @pytest.mark.parametrize("case", ["mode changed", "vehicle disarmed", "telemetry stale", "target lost", "shutdown",
-                                  "gimbal taken"])
+                                  "gimbal taken", "selection released", "selection replaced", "autopilot silent",
+                                  "link stale"])
 def test_every_way_following_ends_sends_its_stop(tmp_path, case):
-    """A stop per reason, each within 1 s of following ending and nothing moving after it."""
+    """A stop per reason, each within 1 s of following ending and nothing moving after it.
+
+    "link stale" and "autopilot silent": the tlog loses every record from the event on, for longer
+    than the run lasts (a radio out of range). With the default timeouts the first check that fails is the telemetry's
+    (SafetyConfig.telemetry_timeout_s 0.5 s, before LinkConfig.link_timeout_s 3 s): following
+    stops then, reason "telemetry stale" (then the heartbeat's 3 s, then the link's 3 s after the
+    last record). With telemetry_timeout_s and heartbeat_timeout_s raised to 4 s the link's
+    silence on the replay clock (3 s) stops it: "link stale". Either way nothing moves during the
+    gap: ArduCopter would fly the last guided velocity for GUID_TIMEOUT (ArduCopter/mode_guided.cpp,
+    ModeGuided::velocity_control_run: ``if (tnow - update_time_ms > get_timeout_ms())`` zero the
+    target velocity; GUID_TIMEOUT default 3 s) and a gimbal keeps a MAVLink rate target until it
+    is replaced (libraries/AP_Mount/AP_Mount_Backend.cpp, set_rate_target).
+    "selection released": with lost_timeout_s = coast_timeout_s (1 s) the target goes straight
+    from COASTING to released, and the gate's NO_TARGET ends following. "selection replaced": a
+    ground station's TRACK_POINT on another target (gt id 24) ends the old target's following at
+    once; the new target's following starts after the stop.
+    """
+    from mav.follow import SafetyConfig
+
     t_event = float(TIMES[EVENT_FRAME - 1])
     tlog, kw, within, follow = tmp_path / "flight.tlog", {}, 1.0, "vehicle"
+    resumes = False
     if case == "mode changed":
         rewrite_heartbeats(REC / "flight.tlog", tlog, custom_mode=LOITER, after=t_event)
     elif case == "vehicle disarmed":
@@ -172,12 +208,42 @@ def test_every_way_following_ends_sends_its_stop(tmp_path, case):
             return [buf]
 
         rewrite_tlog(REC / "flight.tlog", tlog, inject)
+    elif case == "selection released":
+        _drop_detections_after(REC / "det.txt", tmp_path / "det.txt", EVENT_FRAME)
+        kw.update(detector=f"dets:{tmp_path / 'det.txt'}", lost_timeout_s=1.0, coast_timeout_s=1.0, max_frames=EVENT_FRAME + 60)
+        tlog, within = REC / "flight.tlog", 1.0 + 1.0     # the lost timeout, then the next step
+    elif case == "selection replaced":
+        gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        w, h = _camera()["width"], _camera()["height"]
+        x1, y1, x2, y2 = gt_box(24, EVENT_FRAME)
+        point = gcs.command_long_encode(1, 100, mavlink.MAV_CMD_CAMERA_TRACK_POINT, 0,
+                                        (x1 + x2) / 2 / w, (y1 + y2) / 2 / h, 0.01, 0, 0, 0, 0)
+        _inject(REC / "flight.tlog", tlog, t_event, point, gcs)
+        resumes = True
+    elif case in ("autopilot silent", "link stale"):
+        rewrite_tlog(REC / "flight.tlog", tlog, lambda m, buf: [] if t_event < m._timestamp < t_event + 5.0 else [buf])
+        if case == "link stale":
+            kw["safety"] = SafetyConfig(telemetry_timeout_s=4.0, heartbeat_timeout_s=4.0)
+            within = 3.0 + 1.0                # LinkConfig.link_timeout_s, then the next step
+        else:
+            within = 0.5 + 1.0
+        kw["max_frames"] = EVENT_FRAME + 130      # 4.3 s: the run ends inside the gap
     summary, msgs = run(tmp_path / "out", follow, tlog, **{"max_frames": EVENT_FRAME + 25, **kw})
-    reason = {"gimbal taken": "gimbal taken by 255/190"}.get(case, case)
+    reason = {"gimbal taken": "gimbal taken by 255/190", "autopilot silent": "telemetry stale"}.get(case, case)
     zeros = {"gimbal": {"GIMBAL_MANAGER_SET_PITCHYAW"}, "vehicle": {"SET_POSITION_TARGET_LOCAL_NED"}}[follow]
     if case == "gimbal taken":
         zeros = set()                          # the operator's command must not be overridden by a zero rate
-    check_stopped(msgs, reason, t_event, within, zeros)
+    t_stop = check_stopped(msgs, reason, t_event, within, zeros, resumes)
+    if case == "selection replaced":      # the new target is followed after the stop, not before it
+        chosen = [e["selected"] for e in summary["selection_events"] if e["event"] == "point"]
+        assert len(chosen) == 2 and None not in chosen and chosen[0] != chosen[1], summary["selection_events"]
+        assert [m for m in follow_msgs(msgs) if m._timestamp > t_stop and moving(m)], "the new target was not followed"
+
+
+def gt_box(tid: int, frame: int):
+    gt = read_mot_results(REC / "gt" / "gt.txt")
+    k = np.flatnonzero((gt.id == tid) & (gt.frame == frame))[0]
+    return gt.xyxy[k]
 
 
 @pytest.mark.parametrize("follow,base_mode,custom_mode,reason", [
