@@ -168,6 +168,10 @@ class Autopilot:
         return [r for r in self.received if r.msg.get_type() == mtype and r.t >= since
                 and (r.msg.get_srcSystem(), r.msg.get_srcComponent()) == CAMERA]
 
+    def silence(self) -> None:
+        """Send no more records (the autopilot out of radio range); commands still go out."""
+        self._next = len(self.records)
+
     def close(self) -> None:
         self.sock.close()
 
@@ -352,3 +356,68 @@ def test_summary_written_on_signal(tmp_path, sig):
     finally:
         stop(proc)
         ap.close()
+
+
+# -- following, live: the stop reaches the autopilot within 1 s, nothing moves after it ---------------
+PITCHYAW = "GIMBAL_MANAGER_SET_PITCHYAW"
+
+
+def moving(m) -> bool:
+    return m.get_type() == PITCHYAW and (m.pitch_rate != 0 or m.yaw_rate != 0)
+
+
+def stop_text(reason: str):
+    return lambda r: is_type("STATUSTEXT")(r) and r.msg.text == f"follow stopped: {reason}"
+
+
+def check_live_stop(ap: Autopilot, reason: str, t_event: float, within_s: float) -> None:
+    """STATUSTEXT "follow stopped: <reason>" within ``within_s`` of the event, a zero-rate
+    GIMBAL_MANAGER_SET_PITCHYAW before it (ArduPilot keeps a MAVLink rate target until replaced:
+    libraries/AP_Mount/AP_Mount_Backend.cpp, set_rate_target), no non-zero rate for 1 s after it."""
+    text = ap.wait_for(stop_text(reason), within_s + 1.0)
+    assert text is not None, [r.msg.text for r in ap.of_type("STATUSTEXT")]
+    assert text.t - t_event <= within_s, (reason, text.t - t_event)
+    zeros = [r for r in ap.of_type(PITCHYAW, since=t_event) if r.t <= text.t and not moving(r.msg)]
+    assert zeros, f"{reason}: no zero-rate gimbal command before the STATUSTEXT"
+    ap.poll(1.0)
+    assert not [r for r in ap.of_type(PITCHYAW, since=zeros[-1].t) if moving(r.msg)], f"{reason}: moving after the stop"
+
+
+def select_and_follow(ap: Autopilot) -> None:
+    deadline = time.monotonic() + 4.0
+    target = None
+    while target is None and time.monotonic() < deadline:
+        ap.poll(0.1)
+        target = pick_track(ap, frames_seen=3)
+    assert target is not None, "no steady track to select"
+    since = time.monotonic()
+    ap.command(mavlink.MAV_CMD_CAMERA_TRACK_POINT, target.cx, target.cy, 0.02, 0)
+    assert ap.wait_for(lambda r: is_type(PITCHYAW)(r) and moving(r.msg) and r.t >= since, 3.0), "following never started"
+
+
+def test_live_gimbal_follow_stops_on_stop_and_on_a_silent_autopilot(tmp_path):
+    """``--follow gimbal`` live: (1) the operator's STOP, (2) after a new selection the autopilot
+    falls silent (no record sent any more: a radio out of range): the telemetry is stale after
+    SafetyConfig.telemetry_timeout_s (0.5 s), the first check of the gate that fails, before the
+    heartbeat's and the link's 3 s. Each ends following with a zero rate and its STATUSTEXT within
+    1 s of the cause."""
+    port = free_port()
+    ap = Autopilot(read_tlog(REC / "flight.tlog", skip=without_gcs_commands), ("127.0.0.1", port))
+    proc = start_companion(port, tmp_path, "--follow", "gimbal")
+    try:
+        assert ap.wait_ready(READY_S), "the companion never processed a frame"
+        ap.start(FIRST_FRAME_IN_TLOG_S)
+        select_and_follow(ap)
+        ap.poll(0.5)
+        t_stop = time.monotonic()
+        ap.command(mavlink.MAV_CMD_CAMERA_STOP_TRACKING, 0)
+        check_live_stop(ap, "stopped by the operator", t_stop, 1.0)
+        select_and_follow(ap)
+        ap.poll(0.3)
+        t_silent = time.monotonic()
+        ap.silence()
+        check_live_stop(ap, "telemetry stale", t_silent, 0.5 + 1.0)
+    finally:
+        log = stop(proc)
+        ap.close()
+    assert "Traceback" not in log, log[-3000:]
