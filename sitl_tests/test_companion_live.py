@@ -81,6 +81,7 @@ class Autopilot:
         self.parser.robust_parsing = True
         self.gcs = mavlink.MAVLink(None, srcSystem=GCS[0], srcComponent=GCS[1])
         self.forward_to = forward_to
+        self.edit = None          # optional callable(raw packet) -> raw packet, applied to the records sent
         self.received: list[Received] = []
         self._t0: float | None = None
         self._next = 0
@@ -133,7 +134,8 @@ class Autopilot:
             now = time.monotonic()
             if self._t0 is not None:
                 while self._next < len(self.records) and self.records[self._next][0] <= now - self._t0:
-                    self.send_raw(self.records[self._next][1])
+                    buf = self.records[self._next][1]
+                    self.send_raw(buf if self.edit is None else self.edit(buf))
                     self._next += 1
             wait = end - now
             if self._t0 is not None and self._next < len(self.records):
@@ -207,15 +209,16 @@ def without_gcs_commands(m) -> bool:
     return m.get_type() == "COMMAND_LONG"
 
 
-def pick_track(ap: Autopilot, frames_seen: int = 5):
-    """A track matched (ACTIVE) in each of the last `frames_seen` track lists, well inside the image."""
+def pick_track(ap: Autopilot, frames_seen: int = 5, avoid=None):
+    """A track matched (ACTIVE) in each of the last `frames_seen` track lists, well inside the image
+    (and not the track id ``avoid``)."""
     lists = decode_track_list([r.msg for r in ap.of_type("DEBUG_FLOAT_ARRAY")])
     recent = [lists[k] for k in sorted(lists)][-frames_seen:]
     if len(recent) < frames_seen:
         return None
     ids = set.intersection(*({t.track_id for t in tl if t.flags & ACTIVE and not t.flags & COASTING} for tl in recent))
     for t in recent[-1]:
-        if t.track_id in ids and 0.15 < t.cx < 0.85 and 0.15 < t.cy < 0.85:
+        if t.track_id in ids and t.track_id != avoid and 0.15 < t.cx < 0.85 and 0.15 < t.cy < 0.85:
             return t
     return None
 
@@ -359,40 +362,62 @@ def test_summary_written_on_signal(tmp_path, sig):
 
 
 # -- following, live: the stop reaches the autopilot within 1 s, nothing moves after it ---------------
-PITCHYAW = "GIMBAL_MANAGER_SET_PITCHYAW"
+PITCHYAW, VELOCITY = "GIMBAL_MANAGER_SET_PITCHYAW", "SET_POSITION_TARGET_LOCAL_NED"
+LOITER = 5                  # ArduCopter/mode.h enum class Number: GUIDED 4, LOITER 5
 
 
 def moving(m) -> bool:
-    return m.get_type() == PITCHYAW and (m.pitch_rate != 0 or m.yaw_rate != 0)
+    """A follow command that moves something: a non-zero gimbal rate or velocity."""
+    if m.get_type() == PITCHYAW:
+        return m.pitch_rate != 0 or m.yaw_rate != 0
+    return m.get_type() == VELOCITY and (m.vx, m.vy, m.vz) != (0, 0, 0)
 
 
 def stop_text(reason: str):
     return lambda r: is_type("STATUSTEXT")(r) and r.msg.text == f"follow stopped: {reason}"
 
 
-def check_live_stop(ap: Autopilot, reason: str, t_event: float, within_s: float) -> None:
-    """STATUSTEXT "follow stopped: <reason>" within ``within_s`` of the event, a zero-rate
-    GIMBAL_MANAGER_SET_PITCHYAW before it (ArduPilot keeps a MAVLink rate target until replaced:
-    libraries/AP_Mount/AP_Mount_Backend.cpp, set_rate_target), no non-zero rate for 1 s after it."""
-    text = ap.wait_for(stop_text(reason), within_s + 1.0)
+def check_live_stop(ap: Autopilot, reason: str, t_event: float, within_s: float, what: str = PITCHYAW,
+                    quiet_s: float = 1.0, resumes: bool = False) -> None:
+    """STATUSTEXT "follow stopped: <reason>" within ``within_s`` of the event, a zero command of
+    ``what`` before it (ArduPilot keeps a MAVLink gimbal rate target until it is replaced,
+    libraries/AP_Mount/AP_Mount_Backend.cpp set_rate_target, and flies the last guided velocity for
+    GUID_TIMEOUT, ArduCopter/mode_guided.cpp), nothing moving for ``quiet_s`` after it (unless
+    ``resumes``: a new target is followed)."""
+    pred = stop_text(reason)
+    text = next((r for r in ap.received if r.t >= t_event and pred(r)), None) or ap.wait_for(pred, within_s + 1.0)
     assert text is not None, [r.msg.text for r in ap.of_type("STATUSTEXT")]
     assert text.t - t_event <= within_s, (reason, text.t - t_event)
-    zeros = [r for r in ap.of_type(PITCHYAW, since=t_event) if r.t <= text.t and not moving(r.msg)]
-    assert zeros, f"{reason}: no zero-rate gimbal command before the STATUSTEXT"
-    ap.poll(1.0)
-    assert not [r for r in ap.of_type(PITCHYAW, since=zeros[-1].t) if moving(r.msg)], f"{reason}: moving after the stop"
+    zeros = [r for r in ap.of_type(what, since=t_event) if r.t <= text.t and not moving(r.msg)]
+    assert zeros, f"{reason}: no zero {what} before the STATUSTEXT"
+    if quiet_s and not resumes:
+        ap.poll(quiet_s)
+        assert not [r for r in ap.of_type(what, since=zeros[-1].t) if moving(r.msg)], f"{reason}: moving after the stop"
+    return text
 
 
-def select_and_follow(ap: Autopilot) -> None:
+def select_and_follow(ap: Autopilot, what: str = PITCHYAW, avoid=None):
+    """TRACK_POINT on a steady track (not ``avoid``'s id) and wait for the first moving command."""
     deadline = time.monotonic() + 4.0
     target = None
     while target is None and time.monotonic() < deadline:
         ap.poll(0.1)
-        target = pick_track(ap, frames_seen=3)
+        target = pick_track(ap, frames_seen=3, avoid=avoid)
     assert target is not None, "no steady track to select"
     since = time.monotonic()
-    ap.command(mavlink.MAV_CMD_CAMERA_TRACK_POINT, target.cx, target.cy, 0.02, 0)
-    assert ap.wait_for(lambda r: is_type(PITCHYAW)(r) and moving(r.msg) and r.t >= since, 3.0), "following never started"
+    ap.command(mavlink.MAV_CMD_CAMERA_TRACK_POINT, target.cx, target.cy, 0.01, 0)
+    assert ap.wait_for(lambda r: is_type(what)(r) and moving(r.msg) and r.t >= since, 3.0), "following never started"
+    return target
+
+
+def run_live(tmp_path, *extra: str, det: Path | None = None):
+    port = free_port()
+    ap = Autopilot(read_tlog(REC / "flight.tlog", skip=without_gcs_commands), ("127.0.0.1", port))
+    args = list(extra) + (["--detector", f"dets:{det}"] if det else [])
+    proc = start_companion(port, tmp_path / "out", *args)
+    assert ap.wait_ready(READY_S), stop(proc)
+    ap.start(FIRST_FRAME_IN_TLOG_S)
+    return ap, proc
 
 
 def test_live_gimbal_follow_stops_on_stop_and_on_a_silent_autopilot(tmp_path):
@@ -401,12 +426,8 @@ def test_live_gimbal_follow_stops_on_stop_and_on_a_silent_autopilot(tmp_path):
     SafetyConfig.telemetry_timeout_s (0.5 s), the first check of the gate that fails, before the
     heartbeat's and the link's 3 s. Each ends following with a zero rate and its STATUSTEXT within
     1 s of the cause."""
-    port = free_port()
-    ap = Autopilot(read_tlog(REC / "flight.tlog", skip=without_gcs_commands), ("127.0.0.1", port))
-    proc = start_companion(port, tmp_path, "--follow", "gimbal")
+    ap, proc = run_live(tmp_path, "--follow", "gimbal")
     try:
-        assert ap.wait_ready(READY_S), "the companion never processed a frame"
-        ap.start(FIRST_FRAME_IN_TLOG_S)
         select_and_follow(ap)
         ap.poll(0.5)
         t_stop = time.monotonic()
@@ -421,3 +442,88 @@ def test_live_gimbal_follow_stops_on_stop_and_on_a_silent_autopilot(tmp_path):
         log = stop(proc)
         ap.close()
     assert "Traceback" not in log, log[-3000:]
+
+
+def test_live_vehicle_follow_stops_on_replacement_mode_change_and_shutdown(tmp_path):
+    """``--follow vehicle`` (ArduCopter GUIDED: velocity setpoints) live: (1) a TRACK_POINT on
+    another target replaces the selection: zero velocity + "selection replaced", then the new
+    target is followed; (2) the autopilot's HEARTBEATs switch to LOITER: "mode changed"; (3) back in
+    GUIDED following resumes, and SIGINT ends the companion: "shutdown" reaches the autopilot
+    before it exits."""
+    ap, proc = run_live(tmp_path, "--follow", "vehicle")
+    try:
+        first = select_and_follow(ap, VELOCITY)
+        ap.poll(0.3)
+        t_event = time.monotonic()
+        select_and_follow(ap, VELOCITY, avoid=first.track_id)
+        check_live_stop(ap, "selection replaced", t_event, 1.0 + 3.0, VELOCITY, resumes=True)
+        ap.poll(0.3)
+        t_event = time.monotonic()
+        ap.edit = lambda buf: heartbeat_mode(buf, LOITER)
+        check_live_stop(ap, "mode changed", t_event, 1.0 + 1.0, VELOCITY, quiet_s=0.5)   # HEARTBEAT at 1 Hz
+        ap.edit = None
+        assert ap.wait_for(lambda r: is_type(VELOCITY)(r) and moving(r.msg), 3.0), "no resume back in GUIDED"
+        t_event = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        text = check_live_stop(ap, "shutdown", t_event, 1.0 + 2.0, VELOCITY, quiet_s=0.0)   # the loop ends first
+        end = time.monotonic() + 10.0
+        while proc.poll() is None and time.monotonic() < end:
+            ap.poll(0.05)
+        assert proc.poll() is not None, "still running 10 s after SIGINT"
+        assert not [r for r in ap.of_type(VELOCITY, since=text.t) if moving(r.msg)]
+    finally:
+        log = stop(proc)
+        ap.close()
+    assert "Traceback" not in log, log[-3000:]
+
+
+@pytest.mark.parametrize("case", ["target lost", "selection released"])
+def test_live_gimbal_follow_stops_when_the_target_is_gone(tmp_path, case):
+    """The detections end at frame 150 (5 s into the video): the target coasts, then is lost
+    (coast_timeout_s 2 s: ERROR, "target lost") or, with --lost-timeout 1 (= the coast timeout),
+    released at once ("selection released")."""
+    det = tmp_path / "det.txt"
+    det.write_text("\n".join(ln for ln in (REC / "det.txt").read_text().splitlines()
+                             if ln and int(float(ln.split(",")[0])) <= 150) + "\n")
+    extra = ["--lost-timeout", "1"] if case == "selection released" else []
+    ap, proc = run_live(tmp_path, "--follow", "gimbal", *extra, det=det)
+    try:
+        select_and_follow(ap)
+        t_end = ap._t0 + FIRST_FRAME_IN_TLOG_S + 150 / 30.0          # wall time of frame 150
+        while time.monotonic() < t_end:
+            ap.poll(0.05)
+        within = (2.0 if case == "target lost" else 1.0) + 1.0
+        check_live_stop(ap, case, t_end, within, quiet_s=0.5)
+    finally:
+        log = stop(proc)
+        ap.close()
+    assert "Traceback" not in log, log[-3000:]
+
+
+def test_live_gimbal_follow_link_stale(tmp_path):
+    """With the gate's telemetry and heartbeat timeouts raised to 4 s (--config safety:), a silent
+    autopilot is first caught by the link: MavLink.link_ok is False after LinkConfig.link_timeout_s
+    (3 s) without a message, "link stale"."""
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("safety: {telemetry_timeout_s: 4.0, heartbeat_timeout_s: 4.0}\n")
+    ap, proc = run_live(tmp_path, "--follow", "gimbal", "--config", str(cfg))
+    try:
+        select_and_follow(ap)
+        ap.poll(0.3)
+        t_silent = time.monotonic()
+        ap.silence()
+        check_live_stop(ap, "link stale", t_silent, 3.0 + 1.0, quiet_s=0.5)
+    finally:
+        log = stop(proc)
+        ap.close()
+    assert "Traceback" not in log, log[-3000:]
+
+
+def heartbeat_mode(buf: bytes, custom_mode: int) -> bytes:
+    """The autopilot's (1/1) HEARTBEAT packet with another custom_mode; any other packet as it is."""
+    m = mavlink.MAVLink(None).parse_char(bytearray(buf))
+    if m is None or m.get_type() != "HEARTBEAT" or (m.get_srcSystem(), m.get_srcComponent()) != (1, 1):
+        return buf
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    enc.seq = m.get_seq()
+    return enc.heartbeat_encode(m.type, m.autopilot, m.base_mode, custom_mode, m.system_status, m.mavlink_version).pack(enc)
