@@ -165,10 +165,13 @@ def test_every_way_following_ends_sends_its_stop(tmp_path, case):
     stops then, reason "telemetry stale" (then the heartbeat's 3 s, then the link's 3 s after the
     last record). With telemetry_timeout_s and heartbeat_timeout_s raised to 4 s the link's
     silence on the replay clock (3 s) stops it: "link stale". Either way nothing moves during the
-    gap: ArduCopter would fly the last guided velocity for GUID_TIMEOUT (ArduCopter/mode_guided.cpp,
-    ModeGuided::velocity_control_run: ``if (tnow - update_time_ms > get_timeout_ms())`` zero the
-    target velocity; GUID_TIMEOUT default 3 s) and a gimbal keeps a MAVLink rate target until it
-    is replaced (libraries/AP_Mount/AP_Mount_Backend.cpp, set_rate_target).
+    gap: ArduCopter flies the last guided velocity until GUID_TIMEOUT (ArduCopter/mode_guided.cpp,
+    ModeGuided::velaccel_control_run: ``uint32_t tnow = millis(); if (tnow - update_time_ms >
+    get_timeout_ms()) { guided_vel_target_cms.zero(); guided_accel_target_cmss.zero(); ...}``,
+    get_timeout_ms = ``MAX(guided_timeout, 0.1) * 1000``, GUID_TIMEOUT default 3 s), and a MAVLink
+    rate target stays the mount's target until replaced (libraries/AP_Mount/AP_Mount_Backend.cpp,
+    AP_Mount_Backend::set_rate_target: ``mnt_target.target_type = MountTargetType::RATE; ...
+    set_mode(MAV_MOUNT_MODE_MAVLINK_TARGETING);`` — nothing times it out).
     "selection released": with lost_timeout_s = coast_timeout_s (1 s) the target goes straight
     from COASTING to released, and the gate's NO_TARGET ends following. "selection replaced": a
     ground station's TRACK_POINT on another target (gt id 24) ends the old target's following at

@@ -380,10 +380,13 @@ def stop_text(reason: str):
 def check_live_stop(ap: Autopilot, reason: str, t_event: float, within_s: float, what: str = PITCHYAW,
                     quiet_s: float = 1.0, resumes: bool = False) -> None:
     """STATUSTEXT "follow stopped: <reason>" within ``within_s`` of the event, a zero command of
-    ``what`` before it (ArduPilot keeps a MAVLink gimbal rate target until it is replaced,
-    libraries/AP_Mount/AP_Mount_Backend.cpp set_rate_target, and flies the last guided velocity for
-    GUID_TIMEOUT, ArduCopter/mode_guided.cpp), nothing moving for ``quiet_s`` after it (unless
-    ``resumes``: a new target is followed)."""
+    ``what`` before it, nothing moving for ``quiet_s`` after it (unless ``resumes``: a new target
+    is followed). Why zeros: a MAVLink rate target stays the mount's target until replaced
+    (libraries/AP_Mount/AP_Mount_Backend.cpp, AP_Mount_Backend::set_rate_target sets
+    ``mnt_target.target_type = MountTargetType::RATE`` and MAV_MOUNT_MODE_MAVLINK_TARGETING, with
+    no timeout), and ArduCopter flies the last guided velocity until GUID_TIMEOUT (3 s;
+    ArduCopter/mode_guided.cpp, ModeGuided::velaccel_control_run: ``if (tnow - update_time_ms >
+    get_timeout_ms()) { guided_vel_target_cms.zero(); ...}``)."""
     pred = stop_text(reason)
     text = next((r for r in ap.received if r.t >= t_event and pred(r)), None) or ap.wait_for(pred, within_s + 1.0)
     assert text is not None, [r.msg.text for r in ap.of_type("STATUSTEXT")]
