@@ -68,11 +68,13 @@ def test_every_series_of_the_store_follows_the_one_rule(which):
     c = TelemetryConfig(stale_after_s=0.5, max_extrapolate_s=0.2, position_max_gap_s=0.5, gimbal_max_gap_s=0.3,
                         smooth_attitude=False, smooth_position=False, smooth_gimbal=False)
     store = TelemetryStore(c)
-    dense = np.round(np.arange(100.0, 102.0001, 0.1), 6)
+    dense = np.round(np.arange(99.0, 103.0001, 0.1), 6)      # the other series: wider, never the cause
     sparse = [100.0, 100.1, 100.2, 101.0, 101.1, 101.2]        # a 0.8 s hole, wider than every max gap
     for t in dense:
-        store.add_attitude(t, (1.0, 0.0, 0.0, 0.0)) if which != "attitude" else None
-        store.add_local_position(t, (t, 0.0, -30.0)) if which != "local" else None
+        if which != "attitude":
+            store.add_attitude(t, (1.0, 0.0, 0.0, 0.0))
+        if which != "local":
+            store.add_local_position(t, (t, 0.0, -30.0))
     for t in sparse if which == "attitude" else []:
         store.add_attitude(t, quat_yaw(t))
     for t in sparse if which == "local" else []:
