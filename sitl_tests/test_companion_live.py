@@ -413,6 +413,24 @@ def select_and_follow(ap: Autopilot, what: str = PITCHYAW, avoid=None):
     return target
 
 
+def replace_selection(ap: Autopilot, avoid: int) -> float:
+    """Select another steady track by id (MAV_CMD_USER_1, this project's select-by-id: the choice
+    does not depend on where boxes overlap); returns when it was sent, once it is ACCEPTED."""
+    for _ in range(3):
+        other = None
+        deadline = time.monotonic() + 4.0
+        while other is None and time.monotonic() < deadline:
+            ap.poll(0.1)
+            other = pick_track(ap, frames_seen=3, avoid=avoid)
+        assert other is not None, "no second steady track"
+        sent = time.monotonic()
+        ap.command(mavlink.MAV_CMD_USER_1, float(other.track_id))
+        ack = ap.wait_for(lambda r: is_type("COMMAND_ACK")(r) and r.msg.command == mavlink.MAV_CMD_USER_1, 3.0)
+        if ack is not None and ack.msg.result == mavlink.MAV_RESULT_ACCEPTED:
+            return sent
+    raise AssertionError("select-by-id of a second track never accepted")
+
+
 def run_live(tmp_path, *extra: str, det: Path | None = None):
     port = free_port()
     ap = Autopilot(read_tlog(REC / "flight.tlog", skip=without_gcs_commands), ("127.0.0.1", port))
@@ -448,8 +466,8 @@ def test_live_gimbal_follow_stops_on_stop_and_on_a_silent_autopilot(tmp_path):
 
 
 def test_live_vehicle_follow_stops_on_replacement_mode_change_and_shutdown(tmp_path):
-    """``--follow vehicle`` (ArduCopter GUIDED: velocity setpoints) live: (1) a TRACK_POINT on
-    another target replaces the selection: zero velocity + "selection replaced", then the new
+    """``--follow vehicle`` (ArduCopter GUIDED: velocity setpoints) live: (1) a selection of
+    another target (by id) replaces it: zero velocity + "selection replaced", then the new
     target is followed; (2) the autopilot's HEARTBEATs switch to LOITER: "mode changed"; (3) back in
     GUIDED following resumes, and SIGINT ends the companion: "shutdown" reaches the autopilot
     before it exits."""
@@ -457,9 +475,9 @@ def test_live_vehicle_follow_stops_on_replacement_mode_change_and_shutdown(tmp_p
     try:
         first = select_and_follow(ap, VELOCITY)
         ap.poll(0.3)
-        t_event = time.monotonic()
-        select_and_follow(ap, VELOCITY, avoid=first.track_id)
-        check_live_stop(ap, "selection replaced", t_event, 1.0 + 3.0, VELOCITY, resumes=True)
+        t_event = replace_selection(ap, avoid=first.track_id)
+        check_live_stop(ap, "selection replaced", t_event, 1.0, VELOCITY, resumes=True)
+        assert ap.wait_for(lambda r: is_type(VELOCITY)(r) and moving(r.msg), 3.0), "the new target was not followed"
         ap.poll(0.3)
         t_event = time.monotonic()
         ap.edit = lambda buf: heartbeat_mode(buf, LOITER)
