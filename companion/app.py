@@ -291,6 +291,7 @@ class Companion:
         self._result = FrameResult(0, None, [], [])
         self._image_size = (camera.width, camera.height)
         self._vehicle_hb = None
+        self._last_heard = None          # record stamp of the newest message handled (replay link state)
         self._pending_msg = None
         self._now = 0.0
         self._last_timesync = -math.inf
@@ -543,6 +544,7 @@ class Companion:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             return
+        self._last_heard = getattr(msg, "_timestamp", now)
         self.store.handle(msg)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if self.streams is not None:
@@ -591,12 +593,16 @@ class Companion:
             return Resolution.FAILED, Reason.NOT_READY
         r = self._result
         tracks = r.tracks + r.lost
+        previous = self.target.selected_id
         chosen = self.target.select(select, tracks, [r.display[t.track_id] for t in tracks], self._image_size,
                                     now=self._now)
         self.stats.selection_events.append({"frame": self._frame_index, "event": select.kind,
                                             "selected": chosen})
         if chosen is None:
             return Resolution.NOTHING_THERE, Reason.NOTHING_THERE
+        if previous is not None and chosen != previous:   # the old target's rates / velocity end here
+            self.follower.stop("selection replaced", self.clock.now(), self._vehicle_hb, self._boot_ms())
+            self.gimbal_controller.reset()
         self._follow_suspended = False
         log.info("frame %d: target %d selected by %s", self._frame_index, chosen, select.kind)
         return Resolution.SELECTED
@@ -624,13 +630,8 @@ class Companion:
 
     def _global_position(self, pose) -> np.ndarray:
         """The vehicle position in NED around the store's home (its first global fix), where the
-        geolocation is converted to latitude/longitude. LOCAL_POSITION_NED is relative to the EKF
-        origin instead, so local positions are shifted by (global − local) at the same instant."""
-        p = np.asarray(pose.position_ned, float)
-        if pose.position_frame == "global":
-            return p
-        offset = _series_offset(self.store.global_, self.store.local, pose.unix_time)
-        return p if offset is None else p + offset
+        geolocation is converted to latitude/longitude (mav.telemetry.TelemetryStore.position_in_home)."""
+        return self.store.position_in_home(pose)
 
     def _send_due(self, now: float, report=None) -> None:
         from mav.camera_protocol import TrackEntry
@@ -718,7 +719,11 @@ class Companion:
             return
         follower = self.follower
         last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
-        link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
+        if self.config.replay:   # the link's silence on the replay clock (record stamps of what was handled)
+            link_ok = (self.link is not None and self._last_heard is not None
+                       and now - self._last_heard <= self.link.config.link_timeout_s)
+        else:
+            link_ok = bool(self.link is not None and self.link.link_ok)
         decision = self.gate.check(GateInputs(not self._follow_suspended, link_ok, self._vehicle_hb,
                                               last_att, status.state.value), now)
         self.stats.follow[decision.reason.name] += 1
@@ -838,26 +843,6 @@ def parse_senders(entries) -> tuple[tuple[int, int | None], ...]:
             raise ValueError(f"allowed sender {e!r}: sysid must be 1..255 and compid 0..255")
         out.append((sysid, compid))
     return tuple(out)
-
-
-def _series_offset(glob, local, t: float, max_gap_s: float = 1.0) -> np.ndarray | None:
-    """(global NED − local NED) near time t: the EKF origin's position in the global series' frame.
-
-    The nearest sample of each series is taken; the local one is moved to the global sample's time
-    with the local velocity, since the two messages are not sampled at the same instant.
-    """
-    if not len(glob) or not len(local):
-        return None
-    ig = int(np.argmin(np.abs(glob.times - t)))
-    il = int(np.argmin(np.abs(local.times - t)))
-    if abs(glob.times[ig] - t) > max_gap_s or abs(local.times[il] - t) > max_gap_s:
-        return None
-    lp = local.values[il, :3]
-    j = il - 1 if il > 0 else il + 1
-    if 0 <= j < len(local) and local.times[j] != local.times[il]:
-        v = (local.values[il, :3] - local.values[j, :3]) / (local.times[il] - local.times[j])
-        lp = lp + v * (glob.times[ig] - local.times[il])
-    return glob.values[ig, :3] - lp
 
 
 def _fps(source) -> float:
