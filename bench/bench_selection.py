@@ -146,7 +146,9 @@ def main() -> int:
     from companion.sim.selection_score import score_run
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", default="2000-2005", help="A-B or comma list, within the test split 2000-2999")
+    p.add_argument("--seeds", default="2000-2005",
+                   help="A-B or comma list: the test split 2000-2999 (tables), or the tune split 1000-1999 "
+                        "(choosing the Target's thresholds; never reported as a result)")
     p.add_argument("--live", action="store_true", help="also play each recording live over UDP")
     p.add_argument("--rescore", action="store_true", help="score the runs already under bench/out/selection/runs")
     args = p.parse_args()
@@ -155,7 +157,11 @@ def main() -> int:
         seeds = list(range(lo, hi + 1))
     else:
         seeds = [int(v) for v in args.seeds.split(",")]
-    assert all(2000 <= s <= 2999 for s in seeds), "test split only (2000-2999)"
+    from dmtrack.splits import split_of
+
+    splits = {split_of(s) for s in seeds}
+    if not splits <= {"tune", "test"} or len(splits) != 1:
+        p.error(f"--seeds: all in the tune split (1000-1999) or all in the test split (2000-2999), got {args.seeds}")
     rows = []
     for seed in seeds:
         rec = make_recording(seed)

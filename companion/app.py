@@ -616,11 +616,17 @@ class Companion:
             geo = GeoFix(float(lat), float(lon), float(alt), h_acc_m=fix.h_accuracy,
                          vel_ned=tuple(float(v) for v in status.velocity), dist_m=fix.slant_range)
         t = status.track
-        xyxy = self._result.display.get(t.track_id)
-        if xyxy is None:   # the target's own prediction, after the tracker dropped its id
-            xyxy = self.pipeline.display_box(t.xyxy)
-        return TargetReport(t.track_id, tuple(float(v) for v in xyxy), self._image_size,
+        return TargetReport(t.track_id, tuple(float(v) for v in self._target_box(status)), self._image_size,
                             state=status.state.value, geo=geo)
+
+    def _target_box(self, status: TargetStatus) -> np.ndarray | None:
+        """The target's box in the displayed image (None without one): the tracker's own, or the
+        Target's prediction (the tracker dropped the id, or switched it onto another object)."""
+        t = status.track
+        if t is None:
+            return None
+        xyxy = None if status.predicted else self._result.display.get(t.track_id)
+        return self.pipeline.display_box(t.xyxy) if xyxy is None else xyxy
 
     def _global_position(self, pose) -> np.ndarray:
         """The vehicle position in NED around the store's home (its first global fix), where the
@@ -759,11 +765,8 @@ class Companion:
             self._tracks_out.write_frame(frame.index, [r.displayed(t) for t in r.tracks])
         if self._target_out is not None:
             t = status.track
-            box = None if t is None else self._result.display.get(t.track_id)
-            if t is not None and box is None:
-                box = self.pipeline.display_box(t.xyxy)
             self._target_out.write(frame.index, frame.time, status.state.value,
-                                   None if t is None else t.track_id, box, status.reacquired)
+                                   None if t is None else t.track_id, self._target_box(status), status.reacquired)
         if (self._video_out is not None or self._stream_out is not None) and (frame.width, frame.height) == self._image_size:
             text = f"frame {frame.index}  tracks {len(r.tracks)}  target: {status.state.value}"
             if status.track is not None:
@@ -772,10 +775,12 @@ class Companion:
                 text += f"  re-acquired x{self.target.reacquisitions}"
             tracks = [r.displayed(t) for t in r.tracks]
             lost = [r.displayed(t) for t in r.lost]
+            # a predicted target: the tracker's box under its id (if any) is not the target's
+            highlight = None if status.predicted else self.target.selected_id
             if self._video_out is not None:
-                self._video_out.write(frame.image, tracks, lost, self.target.selected_id, text)
+                self._video_out.write(frame.image, tracks, lost, highlight, text)
             if self._stream_out is not None:  # live: never blocks; the stream's own thread draws and encodes
-                self._stream_out.submit(frame.index, frame.image, tracks, lost, self.target.selected_id, text,
+                self._stream_out.submit(frame.index, frame.image, tracks, lost, highlight, text,
                                         t_frame=arrived_wall)
 
     def summary(self) -> dict:

@@ -36,9 +36,21 @@ dropped the id, a confirmed track matched in this frame takes over when it
     the area survives a turn of the object that swaps its box's width and height) and, once it is
     ``min_motion_age`` frames old, motion: ``|v_c − v_last| ≤ motion_tol_px + 0.5·|v_last|``.
 
-The nearest such candidate (distance / gate) is taken; ``reacquisitions`` counts them. An id
-switch under a visible target (the tracker starts a new id and lets the old one coast out) is one
-such hand-over.
+The nearest such candidate (distance / gate) is taken; ``reacquisitions`` counts them.
+
+Id switches. The Target keeps the *object*, not the id: it predicts the object itself (the box
+above, moved every frame by H and the decaying velocity) and checks the tracker's box for the
+selected id against that prediction. A match that jumps away from it in one frame,
+
+    IoU(box_k, pred_k) < switch_iou        (the id was matched in frame k − 1 too)
+
+is the tracker carrying the id onto another object (a false detection, a neighbour): the id is
+*detached*. The match is not taken (the Target coasts on its own prediction, COASTING then ERROR by
+the same timers), and re-acquisition is open at once, as if the tracker had dropped the id; the
+target's object typically comes back as a new track, born at the prediction. The detached id
+itself is taken back only by a match that passes the re-acquisition gates above (all but the age:
+the tracker brought the id back onto the object). After a gap (the id coasting in the tracker)
+the tracker's own re-match is trusted as it is: when the tracker re-matches the id nothing changes.
 
 Velocity (NED, m/s). A least-squares slope over the matched ground fixes of the last
 ``velocity_window_s``, reported once they span ``velocity_min_span_s``:
@@ -93,6 +105,8 @@ class TargetConfig:
     min_motion_age          frames    candidates younger than this skip the motion test (velocity unknown)
     age_margin              frames    a candidate may be born this many frames before the last match
     prediction_tau_s        s     decay time of the velocity used to predict the lost target
+    switch_iou              -     a consecutive match of the selected id overlapping the Target's own
+                                  prediction by less than this IoU is an id switch (0: never)
     max_target_speed_m_s    m/s   bound of the reported velocity and of a plausible jump between fixes
     velocity_window_s       s     fixes in the velocity fit
     velocity_min_span_s     s     the fit is reported once its fixes span this long
@@ -108,6 +122,7 @@ class TargetConfig:
     min_motion_age: int = 5
     age_margin: int = 2
     prediction_tau_s: float = 0.3
+    switch_iou: float = 0.1
     max_target_speed_m_s: float = 50.0
     velocity_window_s: float = 1.0
     velocity_min_span_s: float = 0.3
@@ -126,6 +141,8 @@ class TargetConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"TargetConfig.{name} must be an integer >= 0, got {v!r}")
+        if not (isinstance(self.switch_iou, (int, float)) and 0 <= self.switch_iou < 1):
+            raise ValueError(f"TargetConfig.switch_iou must be a number in [0, 1), got {self.switch_iou!r}")
         if self.size_ratio < 1:
             raise ValueError(f"TargetConfig.size_ratio must be >= 1, got {self.size_ratio!r}")
         if self.velocity_min_span_s >= self.velocity_window_s:
@@ -142,6 +159,8 @@ class TargetStatus:
     fix        GroundFix of ``track`` (None without geometry)
     velocity   (3,) NED m/s, NaN while unknown
     reacquired True in the frame a candidate took the selection over
+    predicted  True when ``track`` carries the Target's own prediction, not a box of the tracker's
+               (the id may then be the tracker's on another object: draw and report ``track.xyxy``)
     """
 
     state: TargetState
@@ -149,6 +168,7 @@ class TargetStatus:
     fix: object | None = None
     velocity: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     reacquired: bool = False
+    predicted: bool = False
 
 
 class Target:
@@ -208,6 +228,7 @@ class Target:
         self._size = None                           # (w, h) of the last matched box
         self._last_track: Track | None = None
         self._frames_unmatched = 0
+        self.detached = False                       # the selected id switched onto another object
         self._fixes: deque = deque()                # (t, p (3,)) matched ground fixes
         self._velocity = np.full(3, np.nan)
 
@@ -227,9 +248,17 @@ class Target:
             return TargetStatus(TargetState.IDLE)
         self._predict(camera_motion, self._frames_unmatched)
         track = next((t for t in tracked if t.track_id == self.selected_id), None)
+        if track is not None and not self._same_object(track, now, locate):
+            if not self.detached:
+                log.info("target: track %d jumped away from the target's prediction (an id switch); "
+                         "searching for the target", self.selected_id)
+            self.detached = True
+            track = None
+        elif track is not None:
+            self.detached = False
         reacquired = False
-        if track is None and not any(t.track_id == self.selected_id for t in lost):
-            track = self._reacquire(tracked, now, locate)   # the tracker dropped the id
+        if track is None and (self.detached or not any(t.track_id == self.selected_id for t in lost)):
+            track = self._reacquire(tracked, now, locate)   # the tracker dropped (or switched) the id
             reacquired = track is not None
         if track is not None:
             return self._matched(track, now, locate, reacquired)
@@ -241,10 +270,20 @@ class Target:
             return TargetStatus(TargetState.IDLE)
         if gap > self.config.coast_timeout_s or self._last_track is None:
             return TargetStatus(TargetState.ERROR, velocity=self._velocity.copy())
-        coasting = next((t for t in lost if t.track_id == self.selected_id), None)
+        coasting = None if self.detached else next((t for t in lost if t.track_id == self.selected_id), None)
         pred = coasting if coasting is not None else replace(self._last_track, xyxy=self._box.copy())
         fix = None if locate is None else locate(pred.xyxy, _pixel_sigma(pred))
-        return TargetStatus(TargetState.COASTING, pred, fix, self._velocity.copy())
+        return TargetStatus(TargetState.COASTING, pred, fix, self._velocity.copy(), predicted=coasting is None)
+
+    def _same_object(self, track: Track, now: float, locate: Locate | None) -> bool:
+        """Whether the tracker's match of the selected id is still the target's object (module
+        docstring, "Id switches")."""
+        if self.detached:   # back on the object? (its velocity was spoilt by the wrong match: no motion test)
+            return self._fit(track, now, locate, self._ground_prediction(max(0.0, now - self.last_seen))
+                             if locate is not None and self.last_seen is not None else None, motion=False) is not None
+        if self._frames_unmatched > 0 or self._box is None or self.config.switch_iou <= 0:
+            return True
+        return float(iou_matrix(np.asarray(track.xyxy, float)[None], self._box[None])[0, 0]) >= self.config.switch_iou
 
     def _matched(self, track: Track, now: float, locate: Locate | None, reacquired: bool) -> TargetStatus:
         if reacquired:
@@ -252,6 +291,7 @@ class Target:
             self.selected_id = int(track.track_id)
             self.reacquisitions += 1
             self._fixes.clear()
+        self.detached = False
         self.last_seen = now
         self._frames_unmatched = 0
         self._remember(track)
@@ -275,36 +315,45 @@ class Target:
 
     # -- re-acquisition -------------------------------------------------------------------------
     def _reacquire(self, tracked: Sequence[Track], now: float, locate: Locate | None) -> Track | None:
+        """The nearest candidate (distance / gate) born after the last match that passes
+        :meth:`_fit`, or None."""
+        if self._box is None or self.last_seen is None:
+            return None
+        ground_pred = self._ground_prediction(max(0.0, now - self.last_seen)) if locate is not None else None
+        frames = self._frames_unmatched + 1
+        best, best_score = None, math.inf
+        for t in tracked:
+            if t.age > frames + self.config.age_margin or (self.detached and t.track_id == self.selected_id):
+                continue   # existed while the target was still matched: a neighbour (or the switched id)
+            score = self._fit(t, now, locate, ground_pred)
+            if score is not None and score < best_score:
+                best, best_score = t, score
+        return best
+
+    def _fit(self, t: Track, now: float, locate: Locate | None, ground_pred: np.ndarray | None,
+             motion: bool = True) -> float | None:
+        """distance / gate of a track to the target's prediction when its size and motion are
+        compatible and it lies inside the gate (module docstring, "Re-acquisition"), else None."""
         c = self.config
         if self._box is None or self.last_seen is None:
             return None
         dt = max(0.0, now - self.last_seen)
-        frames = self._frames_unmatched + 1
-        ground_pred = self._ground_prediction(dt) if locate is not None else None
-        pc = (self._box[:2] + self._box[2:]) / 2
-        diag = float(np.hypot(*self._size))
-        best, best_score = None, math.inf
-        for t in tracked:
-            if t.age > frames + c.age_margin:
-                continue   # existed while the target was still matched: a neighbour
-            b = np.asarray(t.xyxy, float)
-            if not _within(math.sqrt(max(b[2] - b[0], 0) * max(b[3] - b[1], 0)),
-                           math.sqrt(self._size[0] * self._size[1]), c.size_ratio):
-                continue
-            if t.age >= c.min_motion_age and t.velocity is not None:
-                dv = float(np.hypot(*(np.asarray(t.velocity, float) - self._vel_px)))
-                if dv > c.motion_tol_px + 0.5 * float(np.hypot(*self._vel_px)):
-                    continue
-            fix = locate(b, _pixel_sigma(t)) if ground_pred is not None else None
-            if fix is not None:
-                gate = c.ground_gate_m + c.ground_gate_growth_m_s * dt
-                d = float(np.hypot(*(np.asarray(fix.position_ned, float)[:2] - ground_pred[:2])))
-            else:
-                gate = c.image_gate * diag * (1.0 + dt)
-                d = float(np.hypot(*((b[:2] + b[2:]) / 2 - pc)))
-            if d <= gate and d / gate < best_score:
-                best, best_score = t, d / gate
-        return best
+        b = np.asarray(t.xyxy, float)
+        if not _within(math.sqrt(max(b[2] - b[0], 0) * max(b[3] - b[1], 0)),
+                       math.sqrt(self._size[0] * self._size[1]), c.size_ratio):
+            return None
+        if motion and t.age >= c.min_motion_age and t.velocity is not None:
+            dv = float(np.hypot(*(np.asarray(t.velocity, float) - self._vel_px)))
+            if dv > c.motion_tol_px + 0.5 * float(np.hypot(*self._vel_px)):
+                return None
+        fix = locate(b, _pixel_sigma(t)) if ground_pred is not None else None
+        if fix is not None:
+            gate = c.ground_gate_m + c.ground_gate_growth_m_s * dt
+            d = float(np.hypot(*(np.asarray(fix.position_ned, float)[:2] - ground_pred[:2])))
+        else:
+            gate = c.image_gate * float(np.hypot(*self._size)) * (1.0 + dt)
+            d = float(np.hypot(*((b[:2] + b[2:]) / 2 - (self._box[:2] + self._box[2:]) / 2)))
+        return d / gate if d <= gate else None
 
     def _ground_prediction(self, dt: float) -> np.ndarray | None:
         if not self._fixes:

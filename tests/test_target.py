@@ -126,6 +126,54 @@ def test_no_takeover_by_an_incompatible_track(candidate, why):
     assert states[-1].state == TargetState.COASTING                      # still searching (0.63 s < 2 s)
 
 
+def run_switch(tg, jumped, frames=12):
+    """Target 1 matched at (100, 100, 140, 140) for frames 0-4; from frame 5 the tracker's id 1 is
+    ``jumped(k)`` (a box, or None: not matched) while the target's object stays where it was and
+    comes back as new track 7 from frame 7 on."""
+    a = trk(1, 100, 100, 140, 140)
+    tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+    states = [tg.update([a], [], k / 30) for k in range(5)]
+    for k in range(5, frames):
+        box = jumped(k)
+        tracked = [] if box is None else [trk(1, *box)]
+        if k >= 7:
+            tracked.append(trk(7, 101, 100, 141, 140, age=k - 6))
+        states.append(tg.update(tracked, [], k / 30))
+    return states
+
+
+def test_an_id_switch_onto_another_object_keeps_the_object_not_the_id():
+    """The tracker carries id 1 onto an object 200 px away (IoU 0 with the target's prediction):
+    the target coasts on its own prediction, never reports the other object, and the new track
+    born on the target's object takes over (brief of issue 13: "an id switch under the target does
+    not lose it")."""
+    tg = Target()
+    states = run_switch(tg, lambda k: (300, 100, 340, 140))
+    for s in states[5:7]:
+        assert s.state == TargetState.COASTING and s.predicted and s.track.xyxy[0] == pytest.approx(100.0)
+    assert states[7].state == TargetState.TRACKING and states[7].reacquired and states[7].track.track_id == 7
+    assert tg.selected_id == 7 and tg.reacquisitions == 1
+    assert all(s.track.track_id == 7 and s.track.xyxy[0] == 101 for s in states[7:])
+
+
+def test_a_one_frame_jump_of_the_id_is_taken_back_when_it_returns():
+    tg = Target()
+    states = run_switch(tg, lambda k: (300, 100, 340, 140) if k == 5 else (100, 100, 140, 140))
+    assert states[5].state == TargetState.COASTING and states[5].predicted
+    assert all(s.state == TargetState.TRACKING and s.track.track_id == 1 for s in states[6:])
+    assert tg.selected_id == 1 and tg.reacquisitions == 0
+
+
+def test_a_consistent_match_is_no_switch():
+    """Moving 4 px a frame along its velocity, box 40 px: each match overlaps the prediction."""
+    tg = Target()
+    a = trk(1, 100, 100, 140, 140, v=(4.0, 0.0))
+    tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+    for k in range(10):
+        s = tg.update([trk(1, 100 + 4 * k, 100, 140 + 4 * k, 140, v=(4.0, 0.0))], [], k / 30)
+        assert s.state == TargetState.TRACKING and not s.predicted and not tg.detached
+
+
 def ground_locate(metres_per_px):
     """A nadir-like geometry: ground NED = pixel centre × scale (fixed pose)."""
     def locate(xyxy, sigma=1.0):
@@ -179,7 +227,7 @@ def test_velocity_reset_on_every_select_and_bounded():
 
 def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
     locate = ground_locate(1.0)
-    tg = Target()
+    tg = Target(TargetConfig(switch_iou=0.0))   # the id-switch rule off: the fix itself is checked
     a = trk(1, 0, 0, 40, 40)
     tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
     for k in range(20):
@@ -190,7 +238,7 @@ def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
 
 
 @pytest.mark.parametrize("field, value", [("coast_timeout_s", 0.0), ("max_target_speed_m_s", -1.0),
-                                          ("size_ratio", 0.5), ("min_motion_age", 1.5)])
+                                          ("size_ratio", 0.5), ("min_motion_age", 1.5), ("switch_iou", 1.0)])
 def test_config_validated(field, value):
     with pytest.raises(ValueError, match=field):
         TargetConfig(**{field: value})
