@@ -42,15 +42,21 @@ Id switches. The Target keeps the *object*, not the id: it predicts the object i
 above, moved every frame by H and the decaying velocity) and checks the tracker's box for the
 selected id against that prediction. A match that jumps away from it in one frame,
 
-    IoU(box_k, pred_k) < switch_iou        (the id was matched in frame k − 1 too)
+    |c(box_k) − c(pred_k)| > switch_gate · √area(pred_k)     (the id was matched in frame k − 1 too)
 
-is the tracker carrying the id onto another object (a false detection, a neighbour): the id is
-*detached*. The match is not taken (the Target coasts on its own prediction, COASTING then ERROR by
+and lies as far from every box the target was matched at in the last ``switch_memory_s`` (moved
+by H; a return from a short excursion onto a neighbour is no switch), is the tracker carrying the
+id onto another object (a false detection, a neighbour): the id is *detached*. The match is not taken (the Target coasts on its own prediction, COASTING then ERROR by
 the same timers), and re-acquisition is open at once, as if the tracker had dropped the id; the
 target's object typically comes back as a new track, born at the prediction. The detached id
 itself is taken back only by a match that passes the re-acquisition gates above (all but the age:
 the tracker brought the id back onto the object). After a gap (the id coasting in the tracker)
 the tracker's own re-match is trusted as it is: when the tracker re-matches the id nothing changes.
+Defaults (tune seeds 1000-1010, bench/RESULTS_selection.md): clean consecutive matches move at
+most 0.29 √area from the prediction, so switch_gate = 0.6; a memory of 0.1 s mistook a return
+from a 3-frame excursion for a switch, 0.3 s does not. A gradual drift of the id onto a
+neighbour that overlaps the target (two objects crossing) passes every such test: without
+appearance it cannot be told from the target.
 
 Velocity (NED, m/s). A least-squares slope over the matched ground fixes of the last
 ``velocity_window_s``, reported once they span ``velocity_min_span_s``:
@@ -105,8 +111,10 @@ class TargetConfig:
     min_motion_age          frames    candidates younger than this skip the motion test (velocity unknown)
     age_margin              frames    a candidate may be born this many frames before the last match
     prediction_tau_s        s     decay time of the velocity used to predict the lost target
-    switch_iou              -     a consecutive match of the selected id overlapping the Target's own
-                                  prediction by less than this IoU is an id switch (0: never)
+    switch_gate             boxes a consecutive match of the selected id whose centre lies farther than
+                                  this many √area of the Target's own prediction from it is an id switch
+                                  (0: never) ...
+    switch_memory_s         s     ... and from every box it was matched at in this last span
     max_target_speed_m_s    m/s   bound of the reported velocity and of a plausible jump between fixes
     velocity_window_s       s     fixes in the velocity fit
     velocity_min_span_s     s     the fit is reported once its fixes span this long
@@ -122,18 +130,20 @@ class TargetConfig:
     min_motion_age: int = 5
     age_margin: int = 2
     prediction_tau_s: float = 0.3
-    switch_iou: float = 0.1
+    switch_gate: float = 0.6
+    switch_memory_s: float = 0.3
     max_target_speed_m_s: float = 50.0
     velocity_window_s: float = 1.0
     velocity_min_span_s: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("coast_timeout_s", "lost_timeout_s", "image_gate", "ground_gate_m", "size_ratio", "prediction_tau_s",
+                     "switch_memory_s",
                      "max_target_speed_m_s", "velocity_window_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"TargetConfig.{name} must be a finite number > 0, got {v!r}")
-        for name in ("ground_gate_growth_m_s", "motion_tol_px", "velocity_min_span_s"):
+        for name in ("ground_gate_growth_m_s", "motion_tol_px", "velocity_min_span_s", "switch_gate"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"TargetConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -141,8 +151,6 @@ class TargetConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"TargetConfig.{name} must be an integer >= 0, got {v!r}")
-        if not (isinstance(self.switch_iou, (int, float)) and 0 <= self.switch_iou < 1):
-            raise ValueError(f"TargetConfig.switch_iou must be a number in [0, 1), got {self.switch_iou!r}")
         if self.size_ratio < 1:
             raise ValueError(f"TargetConfig.size_ratio must be >= 1, got {self.size_ratio!r}")
         if self.velocity_min_span_s >= self.velocity_window_s:
@@ -224,6 +232,7 @@ class Target:
 
     def _reset_tracking(self) -> None:
         self._box: np.ndarray | None = None         # predicted box (undistorted px)
+        self._recent: deque = deque()               # the last matched boxes (moved by H each frame)
         self._vel_px = np.zeros(2)                  # px/frame of the last matched box
         self._size = None                           # (w, h) of the last matched box
         self._last_track: Track | None = None
@@ -235,6 +244,9 @@ class Target:
     def _remember(self, track: Track) -> None:
         b = np.asarray(track.xyxy, float)
         self._box = b.copy()
+        self._recent.append(b.copy())
+        while len(self._recent) > max(1, round(self.config.switch_memory_s * self._fps)):
+            self._recent.popleft()
         self._size = (b[2] - b[0], b[3] - b[1])
         self._vel_px = np.asarray(track.velocity, float) if track.velocity is not None else np.zeros(2)
         self._last_track = track
@@ -278,12 +290,24 @@ class Target:
     def _same_object(self, track: Track, now: float, locate: Locate | None) -> bool:
         """Whether the tracker's match of the selected id is still the target's object (module
         docstring, "Id switches")."""
-        if self.detached:   # back on the object? (its velocity was spoilt by the wrong match: no motion test)
+        if self._box is None or self.config.switch_gate <= 0:
+            return True
+        if self.detached:
+            # back on the object: inside the re-acquisition gates? (its velocity was spoilt by the
+            # wrong match: no motion test)
             return self._fit(track, now, locate, self._ground_prediction(max(0.0, now - self.last_seen))
                              if locate is not None and self.last_seen is not None else None, motion=False) is not None
-        if self._frames_unmatched > 0 or self._box is None or self.config.switch_iou <= 0:
+        if self._frames_unmatched > 0:
             return True
-        return float(iou_matrix(np.asarray(track.xyxy, float)[None], self._box[None])[0, 0]) >= self.config.switch_iou
+        # off the prediction, and off every box the target was matched at in the last
+        # switch_memory_s (a return from an excursion onto another object is no switch)
+        return not (self._jumped(track.xyxy, self._box) and all(self._jumped(track.xyxy, b) for b in self._recent))
+
+    def _jumped(self, box: np.ndarray, pred: np.ndarray) -> bool:
+        """|c_box − c_pred| > switch_gate · √area(pred)."""
+        b, p = np.asarray(box, float), np.asarray(pred, float)
+        d = float(np.hypot(*((b[:2] + b[2:]) / 2 - (p[:2] + p[2:]) / 2)))
+        return d > self.config.switch_gate * math.sqrt(max(p[2] - p[0], 1e-6) * max(p[3] - p[1], 1e-6))
 
     def _matched(self, track: Track, now: float, locate: Locate | None, reacquired: bool) -> TargetStatus:
         if reacquired:
@@ -306,12 +330,9 @@ class Target:
         if self._box is None:
             return
         tau = self.config.prediction_tau_s * self._fps
-        b = self._box
         if H is not None:
-            pts = np.array([[b[0], b[1], 1.0], [b[2], b[3], 1.0]]) @ np.asarray(H, float).T
-            pts = pts[:, :2] / pts[:, 2:3]
-            b = np.array([*np.minimum(pts[0], pts[1]), *np.maximum(pts[0], pts[1])])
-        self._box = b + np.tile(self._vel_px, 2) * math.exp(-frames_unmatched / max(tau, 1e-6))
+            self._recent = deque(_warp(b, H) for b in self._recent)
+        self._box = _warp(self._box, H) + np.tile(self._vel_px, 2) * math.exp(-frames_unmatched / max(tau, 1e-6))
 
     # -- re-acquisition -------------------------------------------------------------------------
     def _reacquire(self, tracked: Sequence[Track], now: float, locate: Locate | None) -> Track | None:
@@ -396,6 +417,15 @@ def _point_choice(boxes: np.ndarray, px: float, py: float, radius_px: float) -> 
     dist = np.hypot(centres[:, 0] - px, centres[:, 1] - py)
     k = int(np.argmin(dist))
     return k if dist[k] <= radius_px else None
+
+
+def _warp(b: np.ndarray, H: np.ndarray | None) -> np.ndarray:
+    """A box (4,) moved by the camera motion H (its two corners; the axis-aligned hull)."""
+    if H is None:
+        return b
+    pts = np.array([[b[0], b[1], 1.0], [b[2], b[3], 1.0]]) @ np.asarray(H, float).T
+    pts = pts[:, :2] / pts[:, 2:3]
+    return np.array([*np.minimum(pts[0], pts[1]), *np.maximum(pts[0], pts[1])])
 
 
 def _within(a: float, b: float, ratio: float) -> bool:

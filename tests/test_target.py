@@ -164,6 +164,17 @@ def test_a_one_frame_jump_of_the_id_is_taken_back_when_it_returns():
     assert tg.selected_id == 1 and tg.reacquisitions == 0
 
 
+def test_a_return_from_a_short_excursion_onto_a_neighbour_is_no_switch():
+    """The id slides 0.5 √area a frame onto a neighbour (each step inside switch_gate 0.6), then
+    returns to the target in one step (1.0 √area off the prediction): the return lies on a box the
+    target was matched at 2 frames before (inside switch_memory_s = 0.3 s), so it is kept."""
+    tg = Target()
+    path = {5: (120, 100, 160, 140), 6: (140, 100, 180, 140)}
+    states = run_switch(tg, lambda k: path.get(k, (100, 100, 140, 140)), frames=9)
+    assert all(s.state == TargetState.TRACKING and s.track.track_id == 1 and not s.predicted for s in states)
+    assert not tg.detached and tg.reacquisitions == 0
+
+
 def test_a_consistent_match_is_no_switch():
     """Moving 4 px a frame along its velocity, box 40 px: each match overlaps the prediction."""
     tg = Target()
@@ -227,7 +238,7 @@ def test_velocity_reset_on_every_select_and_bounded():
 
 def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
     locate = ground_locate(1.0)
-    tg = Target(TargetConfig(switch_iou=0.0))   # the id-switch rule off: the fix itself is checked
+    tg = Target(TargetConfig(switch_gate=0.0))   # the id-switch rule off: the fix itself is checked
     a = trk(1, 0, 0, 40, 40)
     tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
     for k in range(20):
@@ -238,7 +249,7 @@ def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
 
 
 @pytest.mark.parametrize("field, value", [("coast_timeout_s", 0.0), ("max_target_speed_m_s", -1.0),
-                                          ("size_ratio", 0.5), ("min_motion_age", 1.5), ("switch_iou", 1.0)])
+                                          ("size_ratio", 0.5), ("min_motion_age", 1.5), ("switch_gate", -1.0)])
 def test_config_validated(field, value):
     with pytest.raises(ValueError, match=field):
         TargetConfig(**{field: value})
