@@ -1,9 +1,14 @@
 """`dmtrack-companion` as a user runs it: the bundled demo's outputs, and bad inputs.
 
-The demo (companion/data/demo: hover, 150 frames, TRACK_POINT at frame 20, STOP at 130) must
-leave an annotated video that PyAV decodes frame by frame, a companion.tlog that pymavlink's own
-``mavlogdump`` reads, tracks.txt and summary.json. A bad input gives one error line on stderr
-(``dmtrack-companion: error: ...``, no traceback) and exit status 2.
+The demo (companion/data/demo: orbit, 200 frames, TRACK_POINT on car gt 12 at frame 20, STOP at
+190; its generation command is in its meta.json and sitl_tests/recordings/MAKE.md) must leave an
+annotated video that PyAV decodes frame by frame, a companion.tlog that pymavlink's own
+``mavlogdump`` reads, tracks.txt, target.csv and summary.json. The car is lost twice while
+selected (undetected for 0.3 s from frame 45 while the tracker's id drifts off it, then hidden
+from frame ~115 to ~147) and is re-acquired each time once the tracker has dropped the id: summary.json
+counts the re-acquisitions and each re-acquired box overlaps the car's ground truth.
+A bad input gives one error line on stderr (``dmtrack-companion: error: ...``, no traceback) and
+exit status 2.
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from companion.cli.track import demo_dir
@@ -22,7 +28,7 @@ from dmtrack.formats.mot import read_mot_results
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = Path(demo_dir())
-TIMEOUT_S = 60
+TIMEOUT_S = 120   # the demo replays 200 frames; a loaded 2-core machine runs it at ~5 FPS
 
 
 def companion(*args: str, timeout: float = TIMEOUT_S) -> subprocess.CompletedProcess:
@@ -47,7 +53,7 @@ def test_demo_annotated_video_decodes(demo):
     with av.open(str(out / "annotated.mp4")) as c:
         stream = c.streams.video[0]
         frames = [f for f in c.decode(stream)]
-    assert len(frames) == 150
+    assert len(frames) == 200
     assert (frames[0].width, frames[0].height) == (640, 360)
 
 
@@ -74,11 +80,37 @@ def test_demo_tlog_reads_with_mavlogdump(demo):
 def test_demo_tracks_and_summary(demo):
     out, r = demo
     tracks = read_mot_results(out / "tracks.txt")
-    assert tracks.num_frames >= 145 and len(tracks.frame) > 1000
+    assert tracks.num_frames >= 195 and len(tracks.frame) > 1000
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["frames"] == 150 and summary["mode"] == "replay"
+    assert summary["frames"] == 200 and summary["mode"] == "replay"
     assert summary["commands"]["accepted"] == 2
-    assert "150 frames" in r.stderr.strip().splitlines()[-1]
+    assert "200 frames" in r.stderr.strip().splitlines()[-1]
+
+
+def test_demo_reacquires_the_selected_car(demo):
+    """summary.json counts the re-acquisitions; target.csv marks each, and in that frame the
+    re-acquired box has IoU >= 0.5 with the selected car's ground-truth box (gt/gt.txt), and the
+    target is ACTIVE on it until the STOP."""
+    from companion.outputs.target_log import read_target_log
+    from dmtrack.boxes import iou_matrix
+
+    out, _ = demo
+    meta = json.loads((DEMO / "meta.json").read_text())
+    car = next(c["target_id"] for c in meta["commands"] if c["kind"] == "track_point")
+    stop = next(c["frame"] for c in meta["commands"] if c["kind"] == "stop")
+    summary = json.loads((out / "summary.json").read_text())
+    log = read_target_log(out / "target.csv")
+    marked = np.flatnonzero(log["reacquired"])
+    assert summary["reacquisitions"] == len(marked) >= 1
+    assert [e["frame"] for e in summary["selection_events"] if e["event"] == "reacquired"] == list(log["frame"][marked])
+    gt = read_mot_results(DEMO / "gt" / "gt.txt")
+    for i in marked:
+        f = log["frame"][i]
+        row = (gt.frame == f) & (gt.id == car)
+        assert row.any() and iou_matrix(gt.xyxy[row], log["xyxy"][i][None])[0, 0] >= 0.5, f"frame {f}"
+    last = marked[-1]
+    after = (log["frame"] > log["frame"][last]) & (log["frame"] < stop)
+    assert set(log["track_id"][after]) == {log["track_id"][last]}    # kept until the STOP
 
 
 def _no_fx(tmp_path: Path) -> list[str]:
