@@ -36,7 +36,7 @@ from dmtrack.geometry.geodetic import ned_to_geodetic
 from dmtrack.types import Track, TrackState
 
 from companion.outputs import json_default
-from companion.follow import FollowSettings, GimbalController, follow_velocity
+from companion.follow_step import FollowStep
 from companion.pipeline import FramePipeline, FrameResult, PoseOnce
 from companion.target import Target, TargetConfig, TargetState, TargetStatus
 
@@ -174,7 +174,6 @@ class RunStats:
     latency_ms: list = field(default_factory=list)   # frame arrival → its reports sent
     cmc_sources: Counter = field(default_factory=Counter)
     detector_errors: int = 0
-    follow: Counter = field(default_factory=Counter)
     selection_events: list = field(default_factory=list)
     messages_sent: Counter = field(default_factory=Counter)
     messages_received: int = 0
@@ -193,7 +192,6 @@ class Companion:
         from mav.camera_protocol import (VIDEO_STREAM_MSG_IDS, CameraIdentity, CameraReporter, MessageSchedule,
                                          ReportRates)
         from mav.commands import CommandConfig, CommandHandler
-        from mav.follow import FollowConfig, FollowEncoder, SafetyConfig, SafetyGate
         from mav.telemetry import TelemetryConfig, TelemetryStore
 
         self.config = config
@@ -260,7 +258,6 @@ class Companion:
         self.target = Target(config.target_config(), fps=_fps(source) or 30.0)
         from mav.camera_protocol import OperatorNotices
         from mav.clock import RunClock
-        from mav.follow import FollowSession
         from mav.streams import StreamRequestConfig, StreamRequests
 
         self.clock = RunClock(replay=config.replay)
@@ -270,23 +267,8 @@ class Companion:
         self._prev_target_state = None
         self._detector_errors = 0
 
-        fs = config.follow_settings or FollowSettings()
-        self.follow_settings = fs
-        self.follow_encoder = FollowEncoder(FollowConfig(
-            sysid=config.sysid, compid=config.compid, autopilot_sysid=config.autopilot[0],
-            autopilot_compid=config.autopilot[1], beacon_sysid=config.beacon_sysid,
-            max_gimbal_rate_rad_s=math.radians(fs.gimbal.max_rate_deg_s), max_speed_xy_m_s=fs.vehicle.max_speed,
-            max_speed_z_m_s=fs.max_speed_z_m_s, stream_hz=fs.stream_hz))
-        self.follower = FollowSession(self.follow_encoder, self._send_follow, self._statustext)
-        self.gimbal_controller = GimbalController(fs.gimbal)
+        self.follow = FollowStep(config, camera, self._send_follow, self._statustext, geometry=self.geometry)
         self.notices = OperatorNotices(self._statustext)
-        # Gimbal following needs an armed vehicle in any mode; vehicle following one of the profile's modes.
-        # The target's own coast / lost timers decide whether it may be followed (GateInputs.target_state).
-        safety = config.safety or SafetyConfig()
-        if config.follow == "gimbal" and safety.allowed_modes == "profile":
-            safety = replace(safety, allowed_modes=None)
-        self.gate = SafetyGate(safety)
-        self._follow_suspended = False   # a ground station took the gimbal: until the next selection
         self.stats = RunStats()
         self._result = FrameResult(0, None, [], [])
         self._image_size = (camera.width, camera.height)
@@ -465,7 +447,7 @@ class Companion:
                 self.process(frame, now=frame.time if self.config.replay else time.time(), arrived=arrived)
         finally:
             self._now = self.clock.unix()
-            self.follower.stop("shutdown", self.clock.now(), self._vehicle_hb, self._boot_ms())
+            self.follow.stop("shutdown", self.clock.now(), self._vehicle_hb, self._boot_ms())
             self.stats.wall_s = time.perf_counter() - started
             if self._stream_out is not None:
                 self._stream_out.close()   # flushed first: the summary counts every frame it sent
@@ -481,7 +463,7 @@ class Companion:
                     return frame
                 self._pump(time.time())  # keep MAVLink served while the camera is silent
                 self._send_due(time.time())
-                self.follower.tick(self.clock.now(), self._vehicle_hb, self._boot_ms())
+                self.follow.tick(self.clock.now(), self._vehicle_hb, self._boot_ms())
         return self.source.read()
 
     def process(self, frame, now: float, arrived: float | None = None) -> list[Track]:
@@ -553,15 +535,8 @@ class Companion:
                 reply = timesync_reply(int(msg.tc1), int(msg.ts1), self.clock.unix())
                 if reply is not None and src != (self.config.sysid, self.config.compid):
                     self._send(self.reporter.mav.timesync_encode(**reply), now)
-        if self.config.follow != "off":
-            from mav.follow import gimbal_takeover
-
-            who = gimbal_takeover(msg, (self.config.sysid, self.config.compid), tuple(self.config.autopilot))
-            if who is not None and (self.follower.gimbal_started or self.follower.vehicle_started):
-                self._follow_suspended = True    # until the operator selects again
-                self.follower.stop(f"gimbal taken by {who}", self.clock.now(), self._vehicle_hb, self._boot_ms(),
-                                   gimbal_taken=True)
-                self.gimbal_controller.reset()
+        self.follow.on_message(msg, (self.config.sysid, self.config.compid), tuple(self.config.autopilot),
+                               self.clock.now(), self._vehicle_hb, self._boot_ms())
         if mtype == "HEARTBEAT" and src == tuple(self.config.autopilot):
             from mav.follow import VehicleHeartbeat
 
@@ -578,8 +553,7 @@ class Companion:
 
         if isinstance(event, Stop):
             self.target.release("stopped by the operator")
-            self.follower.stop("stopped by the operator", self.clock.now(), self._vehicle_hb, self._boot_ms())
-            self.gimbal_controller.reset()
+            self.follow.stop("stopped by the operator", self.clock.now(), self._vehicle_hb, self._boot_ms())
             self.stats.selection_events.append({"time": now, "frame": self._frame_index, "event": "stop"})
 
     def _resolve(self, select):
@@ -597,7 +571,7 @@ class Companion:
                                             "selected": chosen})
         if chosen is None:
             return Resolution.NOTHING_THERE, Reason.NOTHING_THERE
-        self._follow_suspended = False
+        self.follow.selected()
         log.info("frame %d: target %d selected by %s", self._frame_index, chosen, select.kind)
         return Resolution.SELECTED
 
@@ -699,7 +673,7 @@ class Companion:
         elif state == TargetState.ERROR and prev != TargetState.ERROR:     # lost while still selected
             self.notices.notify("target lost", "target lost", now)
         last_att = self.store.attitude.last_time()
-        if last_att is not None and now - last_att > self.gate.config.telemetry_timeout_s:
+        if last_att is not None and now - last_att > self.follow.gate.config.telemetry_timeout_s:
             self.notices.notify("telemetry stale", "telemetry stale", now)
         elif last_att is not None:
             self.notices.clear("telemetry stale")
@@ -712,51 +686,17 @@ class Companion:
 
     def _encoder(self, as_ids):
         if as_ids:
-            return self.follow_encoder.beacon_mav
+            return self.follow.encoder.beacon_mav
         return self.reporter.mav
 
     # -- following --------------------------------------------------------------------------------
     def _follow(self, status: TargetStatus, now: float) -> None:
-        """Step 6: the gate decides; FollowSession sends (and stops) what the profile's mode takes."""
-        from mav.follow import FollowBeacon, GateInputs, GimbalRateCommand, VelocitySetpoint
-
-        if self.config.follow == "off" or not self.geometry:
-            return
-        follower = self.follower
-        last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
-        link_ok = True if self.config.replay else bool(self.link is not None and self.link.link_ok)
-        decision = self.gate.check(GateInputs(not self._follow_suspended, link_ok, self._vehicle_hb,
-                                              last_att, status.state.value), now)
-        self.stats.follow[decision.reason.name] += 1
-        boot_ms = self._boot_ms()
-        if not follower.apply(decision, self.clock.now(), self._vehicle_hb, boot_ms):
-            self.gimbal_controller.reset()
-            return
-        t, fix = status.track, status.fix
-        if self.config.follow == "gimbal":
-            c = self.camera
-            pose = self._result.pose
-            stamps = [v for v in (last_att, self.store.gimbal.last_time()) if v is not None]
-            age = now - min(stamps) if stamps else math.inf   # the older of vehicle and gimbal attitude
-            if pose is None or age > self.follow_settings.gimbal.max_pose_age_s:
-                follower.hold(now, boot_ms)             # no motor command from a stale pose
-                self.gimbal_controller.reset()
-                return
-            centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
-            pitch_rate, yaw_rate = self.gimbal_controller.rates(centre, c.fx, c.fy, c.cx, c.cy,
-                                                                pose.camera_rotation(c), self.clock.now())
-            follower.gimbal(GimbalRateCommand(pitch_rate, yaw_rate), now)
-        elif fix is not None and self.store.home is not None:
-            vel = np.asarray(status.velocity, float)     # the target's filter: reset on every selection, bounded
-            if decision.output == "beacon":            # the autopilot flies to the beacon itself
-                lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
-                vel_ned = tuple(float(v) if np.isfinite(v) else math.nan for v in vel)
-                follower.beacon(FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel_ned, time_boot_ms=boot_ms), now)
-                return
-            pose = self._result.pose
-            if pose is not None and pose.position_ned is not None and np.all(np.isfinite(vel)):
-                v = follow_velocity(fix.position_ned, vel, self._global_position(pose), self.follow_settings.vehicle)
-                follower.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms), now)
+        """Step 6: companion.follow_step.FollowStep with this frame's inputs."""
+        self.follow.step(status, now, clock_now=self.clock.now(), vehicle_hb=self._vehicle_hb,
+                         link_ok=True if self.config.replay else bool(self.link is not None and self.link.link_ok),
+                         last_attitude=self.store.attitude.last_time(), last_gimbal=self.store.gimbal.last_time(),
+                         pose=self._result.pose, home=self.store.home, global_position=self._global_position,
+                         boot_ms=self._boot_ms())
 
     # -- outputs ----------------------------------------------------------------------------------
     def _write_outputs(self, frame, status: TargetStatus, arrived_wall: float | None = None) -> None:
@@ -809,7 +749,7 @@ class Companion:
             "selection_events": s.selection_events,
             "reacquisitions": self.target.reacquisitions,
             "camera_assumed": not self.geometry,
-            "follow": dict(s.follow),
+            "follow": dict(self.follow.decisions),
             "messages_sent": dict(s.messages_sent),
             "messages_received": s.messages_received,
             "telemetry": self.store.summary(),
