@@ -111,7 +111,14 @@ def live(rec: Path, out: Path) -> None:
     try:
         if not ap.wait_ready(3 * READY_S):     # a loaded machine: the models take long to load
             raise RuntimeError(f"the live companion never processed a frame (see {out / 'companion.log'})")
-        ap.start(FIRST_FRAME_IN_TLOG_S)
+        # The video plays from the companion's first frame, before this process hears of it: start
+        # the tlog at the video position of the latest track list's frame k (DEBUG_FLOAT_ARRAY
+        # array_id), so that telemetry and the ground station's commands meet the frames they
+        # were recorded with (starting at frame 1 put every command 15-30 frames late).
+        fps = float(json.loads((rec / "meta.json").read_text())["fps"])
+        last = ap.wait_for(lambda r: r.msg.get_type() == "DEBUG_FLOAT_ARRAY" and r.msg.array_id > 0, 2.0) \
+            or ap.of_type("DEBUG_FLOAT_ARRAY")[-1]
+        ap.start(FIRST_FRAME_IN_TLOG_S + (last.msg.array_id - 1) / fps + (time.monotonic() - last.t))
         end = time.monotonic() + 60.0
         while proc.poll() is None and time.monotonic() < end:
             ap.poll(0.1)
