@@ -32,12 +32,12 @@ import numpy as np
 from dmtrack import Tracker, load_tracker_config
 from dmtrack.geometry.camera import CameraModel
 from dmtrack.geometry.cmc import make_cmc_source
-from dmtrack.geometry.geodetic import ned_to_geodetic
-from dmtrack.types import Track, TrackState
+from dmtrack.types import Track
 
 from companion.outputs import json_default
 from companion.follow_step import FollowStep
 from companion.pipeline import FramePipeline, FrameResult, PoseOnce
+from companion.reports import target_box, target_report, track_entries
 from companion.target import Target, TargetConfig, TargetState, TargetStatus
 
 log = logging.getLogger(__name__)
@@ -578,29 +578,11 @@ class Companion:
     # -- MAVLink out ------------------------------------------------------------------------------
     def _report(self, status: TargetStatus):
         """TargetReport (with its geolocation) for the selected target; None when IDLE."""
-        from mav.camera_protocol import GeoFix, TargetReport
-
-        if status.state == TargetState.IDLE:
-            return None
-        if status.track is None:   # ERROR: lost, searching
-            return TargetReport(self.target.selected_id or 0, (math.nan,) * 4, self._image_size, state="error")
-        fix, geo = status.fix, None
-        if fix is not None and self.store.home is not None:
-            lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
-            geo = GeoFix(float(lat), float(lon), float(alt), h_acc_m=fix.h_accuracy,
-                         vel_ned=tuple(float(v) for v in status.velocity), dist_m=fix.slant_range)
-        t = status.track
-        return TargetReport(t.track_id, tuple(float(v) for v in self._target_box(status)), self._image_size,
-                            state=status.state.value, geo=geo)
+        return target_report(status, self.target.selected_id, self._target_box(status), self._image_size,
+                             self.store.home)
 
     def _target_box(self, status: TargetStatus) -> np.ndarray | None:
-        """The target's box in the displayed image (None without one): the tracker's own, or the
-        Target's prediction (the tracker dropped the id, or switched it onto another object)."""
-        t = status.track
-        if t is None:
-            return None
-        xyxy = None if status.predicted else self._result.display.get(t.track_id)
-        return self.pipeline.display_box(t.xyxy) if xyxy is None else xyxy
+        return target_box(status, self._result, self.pipeline.display_box)
 
     def _global_position(self, pose) -> np.ndarray:
         """The vehicle position in NED around the store's home (its first global fix), where the
@@ -613,7 +595,6 @@ class Companion:
         return p if offset is None else p + offset
 
     def _send_due(self, now: float, report=None) -> None:
-        from mav.camera_protocol import TrackEntry
         from mav.timesync import timesync_request
 
         tick = self.clock.now()
@@ -630,11 +611,7 @@ class Companion:
         due = self.schedule.due(tick)
         if not due:
             return
-        sel = self.target.selected_id
-        r = self._result
-        entries = [TrackEntry(t.track_id, tuple(float(v) for v in r.display[t.track_id]), t.score,
-                              "tracking" if t.state == TrackState.TRACKED else "coasting", t.track_id == sel)
-                   for t in r.tracks + r.lost]
+        entries = track_entries(self._result, self.target.selected_id)
         msgs = self.reporter.messages_for(due, report=report, tracks=entries, frame=self._frame_index,
                                           time_usec=int(now * 1e6), time_boot_ms=self.clock.boot_ms())
         for m in msgs:
