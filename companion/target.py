@@ -46,8 +46,9 @@ selected id against that prediction. A match that jumps away from it in one fram
 
 and lies as far from every box the target was matched at in the last ``switch_memory_s`` (moved
 by H; a return from a short excursion onto a neighbour is no switch), is the tracker carrying the
-id onto another object (a false detection, a neighbour): the id is *detached*. The match is not taken (the Target coasts on its own prediction, COASTING then ERROR by
-the same timers), and re-acquisition is open at once, as if the tracker had dropped the id; the
+id onto another object (a false detection, a neighbour): the id is *detached*. The match is not
+taken (the Target coasts on its own prediction, COASTING then ERROR by the same timers; status
+``predicted``), and re-acquisition is open at once, as if the tracker had dropped the id; the
 target's object typically comes back as a new track, born at the prediction. The detached id
 itself is taken back only by a match that passes the re-acquisition gates above (all but the age:
 the tracker brought the id back onto the object). After a gap (the id coasting in the tracker)
