@@ -32,7 +32,7 @@ from net_helpers import free_port  # noqa: E402 - tests/, on sys.path through th
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-REC = ROOT / "companion" / "data" / "demo"   # hover: a still camera, whose moving cars the default motion detector finds
+REC = ROOT / "companion" / "data" / "demo"   # an orbit (sitl_tests/recordings/MAKE.md): the default detector finds its cars
 
 
 def request_camera_information(ap: Autopilot):

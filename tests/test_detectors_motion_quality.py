@@ -152,10 +152,11 @@ def _demo_recall(use_h: bool, profile: dict, thr: float = 0.3, skip: int = 10) -
 
 
 # Measured (telemetry CMC, MOVING_CAMERA_PROFILE, this test's matching): recall of moving targets
-# at IoU 0.3 on the demo = 0.278 (the plain frame difference: 0.050; the detector before this work: 0.023).
+# at IoU 0.3 on the demo = 0.238 (the orbit demo of issue 13, sitl_tests/recordings/MAKE.md; on the
+# earlier hover demo: 0.278, the plain frame difference 0.050, the detector before this work 0.023).
 # The floor sits 0.05 below that measurement. Withholding the camera motion (H = identity) gives
-# 0.192 (the residual alignment recovers part of the hover's small motion from the image), below it.
-DEMO_RECALL_FLOOR = 0.23
+# 0.108 (the orbit's motion is larger than the hover's: the residual alignment recovers less), below it.
+DEMO_RECALL_FLOOR = 0.19
 
 
 @pytest.mark.skipif(not (DEMO / "video.mp4").is_file(), reason="needs companion/data/demo/video.mp4")
