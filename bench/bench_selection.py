@@ -76,16 +76,23 @@ def make_recording(seed: int, frames: int = 300) -> Path:
     return rec
 
 
-def replay(rec: Path, out: Path) -> None:
+def replay(rec: Path, out: Path, target: dict | None = None) -> None:
+    """``target``: TargetConfig fields to override (``--target``, for choosing them on tune seeds)."""
+    from dataclasses import replace as dc_replace
+
     from companion.app import AppConfig, Companion
     from companion.app_cli import open_pipeline
+    from companion.target import Target
 
     cfg = AppConfig(video=str(rec / "video.mp4"), frame_times=str(rec / "frames.csv"), mav=str(rec / "flight.tlog"),
                     camera=str(rec / "camera.yaml"), detector=f"dets:{rec / 'det.txt'}", out=str(out),
                     annotate=False, status_hz=30.0)
     camera, source, detector, link = open_pipeline(cfg)
     try:
-        Companion(cfg, camera, source, detector, link).run()
+        companion = Companion(cfg, camera, source, detector, link)
+        if target:
+            companion.target = Target(dc_replace(companion.target.config, **target), fps=companion.target._fps)
+        companion.run()
     finally:
         link.close()
         source.close()
@@ -151,6 +158,7 @@ def reacquired_right(rec: Path, target_csv: Path, window) -> tuple[int, int]:
 
 def main() -> int:
     from companion.sim.selection_score import score_run
+    from companion.target import TargetConfig
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="2000-2005",
@@ -158,7 +166,17 @@ def main() -> int:
                         "(choosing the Target's thresholds; never reported as a result)")
     p.add_argument("--live", action="store_true", help="also play each recording live over UDP")
     p.add_argument("--rescore", action="store_true", help="score the runs already under bench/out/selection/runs")
+    p.add_argument("--target", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a TargetConfig field in the replays (repeatable; tune seeds only), "
+                        "e.g. --target switch_gate=0 (the id-switch rule off)")
     args = p.parse_args()
+    target = {}
+    for item in args.target:
+        key, _, value = item.partition("=")
+        try:
+            target[key] = type(getattr(TargetConfig(), key))(value)
+        except (AttributeError, ValueError):
+            p.error(f"--target {item}: not FIELD=VALUE with a TargetConfig field")
     if "-" in args.seeds:
         lo, hi = (int(v) for v in args.seeds.split("-"))
         seeds = list(range(lo, hi + 1))
@@ -166,16 +184,22 @@ def main() -> int:
         seeds = [int(v) for v in args.seeds.split(",")]
     from dmtrack.splits import split_of
 
-    splits = {split_of(s) for s in seeds}
+    try:
+        splits = {split_of(s) for s in seeds}
+    except ValueError as exc:
+        p.error(f"--seeds: {exc}")
+    if target and splits != {"tune"}:
+        p.error("--target: overrides are for choosing defaults, on the tune split (1000-1999) only")
     if not splits <= {"tune", "test"} or len(splits) != 1:
         p.error(f"--seeds: all in the tune split (1000-1999) or all in the test split (2000-2999), got {args.seeds}")
     rows = []
     for seed in seeds:
         rec = make_recording(seed)
         for mode in ("replay", "live") if args.live else ("replay",):
-            out = OUT / "runs" / f"{rec.name}_{mode}"
+            tag = "".join(f"_{k}={v}" for k, v in sorted(target.items()))
+            out = OUT / "runs" / f"{rec.name}_{mode}{tag}"
             if not (args.rescore and (out / "target.csv").exists()):
-                (replay if mode == "replay" else live)(rec, out)
+                replay(rec, out, target) if mode == "replay" else live(rec, out)
             summary = json.loads((out / "summary.json").read_text())
             for w in score_run(rec, out / "target.csv"):
                 gaps = [g for g in w.gaps if g[1] - g[0] + 1 >= 3]   # gaps of ≥ 3 frames (0.1 s)
