@@ -32,12 +32,12 @@ import numpy as np
 from dmtrack import Tracker, load_tracker_config
 from dmtrack.geometry.camera import CameraModel
 from dmtrack.geometry.cmc import make_cmc_source
-from dmtrack.geometry.geodetic import ned_to_geodetic
-from dmtrack.types import Track, TrackState
+from dmtrack.types import Track
 
 from companion.outputs import json_default
-from companion.follow import FollowSettings, GimbalController, follow_velocity
+from companion.follow_step import FollowStep
 from companion.pipeline import FramePipeline, FrameResult, PoseOnce
+from companion.reports import target_box, target_report, track_entries
 from companion.target import Target, TargetConfig, TargetState, TargetStatus
 
 log = logging.getLogger(__name__)
@@ -174,7 +174,6 @@ class RunStats:
     latency_ms: list = field(default_factory=list)   # frame arrival → its reports sent
     cmc_sources: Counter = field(default_factory=Counter)
     detector_errors: int = 0
-    follow: Counter = field(default_factory=Counter)
     selection_events: list = field(default_factory=list)
     messages_sent: Counter = field(default_factory=Counter)
     messages_received: int = 0
@@ -193,7 +192,6 @@ class Companion:
         from mav.camera_protocol import (VIDEO_STREAM_MSG_IDS, CameraIdentity, CameraReporter, MessageSchedule,
                                          ReportRates)
         from mav.commands import CommandConfig, CommandHandler
-        from mav.follow import FollowConfig, FollowEncoder, SafetyConfig, SafetyGate
         from mav.telemetry import TelemetryConfig, TelemetryStore
 
         self.config = config
@@ -260,7 +258,6 @@ class Companion:
         self.target = Target(config.target_config(), fps=_fps(source) or 30.0)
         from mav.camera_protocol import OperatorNotices
         from mav.clock import RunClock
-        from mav.follow import FollowSession
         from mav.streams import StreamRequestConfig, StreamRequests
 
         self.clock = RunClock(replay=config.replay)
@@ -270,23 +267,8 @@ class Companion:
         self._prev_target_state = None
         self._detector_errors = 0
 
-        fs = config.follow_settings or FollowSettings()
-        self.follow_settings = fs
-        self.follow_encoder = FollowEncoder(FollowConfig(
-            sysid=config.sysid, compid=config.compid, autopilot_sysid=config.autopilot[0],
-            autopilot_compid=config.autopilot[1], beacon_sysid=config.beacon_sysid,
-            max_gimbal_rate_rad_s=math.radians(fs.gimbal.max_rate_deg_s), max_speed_xy_m_s=fs.vehicle.max_speed,
-            max_speed_z_m_s=fs.max_speed_z_m_s, stream_hz=fs.stream_hz))
-        self.follower = FollowSession(self.follow_encoder, self._send_follow, self._statustext)
-        self.gimbal_controller = GimbalController(fs.gimbal)
+        self.follow = FollowStep(config, camera, self._send_follow, self._statustext, geometry=self.geometry)
         self.notices = OperatorNotices(self._statustext)
-        # Gimbal following needs an armed vehicle in any mode; vehicle following one of the profile's modes.
-        # The target's own coast / lost timers decide whether it may be followed (GateInputs.target_state).
-        safety = config.safety or SafetyConfig()
-        if config.follow == "gimbal" and safety.allowed_modes == "profile":
-            safety = replace(safety, allowed_modes=None)
-        self.gate = SafetyGate(safety)
-        self._follow_suspended = False   # a ground station took the gimbal: until the next selection
         self.stats = RunStats()
         self._result = FrameResult(0, None, [], [])
         self._image_size = (camera.width, camera.height)
@@ -466,7 +448,7 @@ class Companion:
                 self.process(frame, now=frame.time if self.config.replay else time.time(), arrived=arrived)
         finally:
             self._now = self.clock.unix()
-            self.follower.stop("shutdown", self.clock.now(), self._vehicle_hb, self._boot_ms())
+            self.follow.stop("shutdown", self.clock.now(), self._vehicle_hb, self._boot_ms())
             self.stats.wall_s = time.perf_counter() - started
             if self._stream_out is not None:
                 self._stream_out.close()   # flushed first: the summary counts every frame it sent
@@ -482,7 +464,7 @@ class Companion:
                     return frame
                 self._pump(time.time())  # keep MAVLink served while the camera is silent
                 self._send_due(time.time())
-                self.follower.tick(self.clock.now(), self._vehicle_hb, self._boot_ms())
+                self.follow.tick(self.clock.now(), self._vehicle_hb, self._boot_ms())
         return self.source.read()
 
     def process(self, frame, now: float, arrived: float | None = None) -> list[Track]:
@@ -555,15 +537,8 @@ class Companion:
                 reply = timesync_reply(int(msg.tc1), int(msg.ts1), self.clock.unix())
                 if reply is not None and src != (self.config.sysid, self.config.compid):
                     self._send(self.reporter.mav.timesync_encode(**reply), now)
-        if self.config.follow != "off":
-            from mav.follow import gimbal_takeover
-
-            who = gimbal_takeover(msg, (self.config.sysid, self.config.compid), tuple(self.config.autopilot))
-            if who is not None and (self.follower.gimbal_started or self.follower.vehicle_started):
-                self._follow_suspended = True    # until the operator selects again
-                self.follower.stop(f"gimbal taken by {who}", self.clock.now(), self._vehicle_hb, self._boot_ms(),
-                                   gimbal_taken=True)
-                self.gimbal_controller.reset()
+        self.follow.on_message(msg, (self.config.sysid, self.config.compid), tuple(self.config.autopilot),
+                               self.clock.now(), self._vehicle_hb, self._boot_ms())
         if mtype == "HEARTBEAT" and src == tuple(self.config.autopilot):
             from mav.follow import VehicleHeartbeat
 
@@ -580,8 +555,7 @@ class Companion:
 
         if isinstance(event, Stop):
             self.target.release("stopped by the operator")
-            self.follower.stop("stopped by the operator", self.clock.now(), self._vehicle_hb, self._boot_ms())
-            self.gimbal_controller.reset()
+            self.follow.stop("stopped by the operator", self.clock.now(), self._vehicle_hb, self._boot_ms())
             self.stats.selection_events.append({"time": now, "frame": self._frame_index, "event": "stop"})
 
     def _resolve(self, select):
@@ -601,32 +575,19 @@ class Companion:
         if chosen is None:
             return Resolution.NOTHING_THERE, Reason.NOTHING_THERE
         if previous is not None and chosen != previous:   # the old target's rates / velocity end here
-            self.follower.stop("selection replaced", self.clock.now(), self._vehicle_hb, self._boot_ms())
-            self.gimbal_controller.reset()
-        self._follow_suspended = False
+            self.follow.stop("selection replaced", self.clock.now(), self._vehicle_hb, self._boot_ms())
+        self.follow.selected()
         log.info("frame %d: target %d selected by %s", self._frame_index, chosen, select.kind)
         return Resolution.SELECTED
 
     # -- MAVLink out ------------------------------------------------------------------------------
     def _report(self, status: TargetStatus):
         """TargetReport (with its geolocation) for the selected target; None when IDLE."""
-        from mav.camera_protocol import GeoFix, TargetReport
+        return target_report(status, self.target.selected_id, self._target_box(status), self._image_size,
+                             self.store.home)
 
-        if status.state == TargetState.IDLE:
-            return None
-        if status.track is None:   # ERROR: lost, searching
-            return TargetReport(self.target.selected_id or 0, (math.nan,) * 4, self._image_size, state="error")
-        fix, geo = status.fix, None
-        if fix is not None and self.store.home is not None:
-            lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
-            geo = GeoFix(float(lat), float(lon), float(alt), h_acc_m=fix.h_accuracy,
-                         vel_ned=tuple(float(v) for v in status.velocity), dist_m=fix.slant_range)
-        t = status.track
-        xyxy = self._result.display.get(t.track_id)
-        if xyxy is None:   # the target's own prediction, after the tracker dropped its id
-            xyxy = self.pipeline.display_box(t.xyxy)
-        return TargetReport(t.track_id, tuple(float(v) for v in xyxy), self._image_size,
-                            state=status.state.value, geo=geo)
+    def _target_box(self, status: TargetStatus) -> np.ndarray | None:
+        return target_box(status, self._result, self.pipeline.display_box)
 
     def _global_position(self, pose) -> np.ndarray:
         """The vehicle position in NED around the store's home (its first global fix), where the
@@ -634,7 +595,6 @@ class Companion:
         return self.store.position_in_home(pose)
 
     def _send_due(self, now: float, report=None) -> None:
-        from mav.camera_protocol import TrackEntry
         from mav.timesync import timesync_request
 
         tick = self.clock.now()
@@ -651,11 +611,7 @@ class Companion:
         due = self.schedule.due(tick)
         if not due:
             return
-        sel = self.target.selected_id
-        r = self._result
-        entries = [TrackEntry(t.track_id, tuple(float(v) for v in r.display[t.track_id]), t.score,
-                              "tracking" if t.state == TrackState.TRACKED else "coasting", t.track_id == sel)
-                   for t in r.tracks + r.lost]
+        entries = track_entries(self._result, self.target.selected_id)
         msgs = self.reporter.messages_for(due, report=report, tracks=entries, frame=self._frame_index,
                                           time_usec=int(now * 1e6), time_boot_ms=self.clock.boot_ms())
         for m in msgs:
@@ -694,7 +650,7 @@ class Companion:
         elif state == TargetState.ERROR and prev != TargetState.ERROR:     # lost while still selected
             self.notices.notify("target lost", "target lost", now)
         last_att = self.store.attitude.last_time()
-        if last_att is not None and now - last_att > self.gate.config.telemetry_timeout_s:
+        if last_att is not None and now - last_att > self.follow.gate.config.telemetry_timeout_s:
             self.notices.notify("telemetry stale", "telemetry stale", now)
         elif last_att is not None:
             self.notices.clear("telemetry stale")
@@ -707,55 +663,25 @@ class Companion:
 
     def _encoder(self, as_ids):
         if as_ids:
-            return self.follow_encoder.beacon_mav
+            return self.follow.encoder.beacon_mav
         return self.reporter.mav
 
     # -- following --------------------------------------------------------------------------------
     def _follow(self, status: TargetStatus, now: float) -> None:
-        """Step 6: the gate decides; FollowSession sends (and stops) what the profile's mode takes."""
-        from mav.follow import FollowBeacon, GateInputs, GimbalRateCommand, VelocitySetpoint
+        """Step 6: companion.follow_step.FollowStep with this frame's inputs."""
+        self.follow.step(status, now, clock_now=self.clock.now(), vehicle_hb=self._vehicle_hb,
+                         link_ok=self._link_ok(now),
+                         last_attitude=self.store.attitude.last_time(), last_gimbal=self.store.gimbal.last_time(),
+                         pose=self._result.pose, home=self.store.home, global_position=self._global_position,
+                         boot_ms=self._boot_ms())
 
-        if self.config.follow == "off" or not self.geometry:
-            return
-        follower = self.follower
-        last_att = self.store.attitude.last_time()  # newest vehicle attitude (UNIX s, the run clock's base)
-        if self.config.replay:   # the link's silence on the replay clock (record stamps of what was handled)
-            link_ok = (self.link is not None and self._last_heard is not None
-                       and now - self._last_heard <= self.link.config.link_timeout_s)
-        else:
-            link_ok = bool(self.link is not None and self.link.link_ok)
-        decision = self.gate.check(GateInputs(not self._follow_suspended, link_ok, self._vehicle_hb,
-                                              last_att, status.state.value), now)
-        self.stats.follow[decision.reason.name] += 1
-        boot_ms = self._boot_ms()
-        if not follower.apply(decision, self.clock.now(), self._vehicle_hb, boot_ms):
-            self.gimbal_controller.reset()
-            return
-        t, fix = status.track, status.fix
-        if self.config.follow == "gimbal":
-            c = self.camera
-            pose = self._result.pose
-            stamps = [v for v in (last_att, self.store.gimbal.last_time()) if v is not None]
-            age = now - min(stamps) if stamps else math.inf   # the older of vehicle and gimbal attitude
-            if pose is None or age > self.follow_settings.gimbal.max_pose_age_s:
-                follower.hold(now, boot_ms)             # no motor command from a stale pose
-                self.gimbal_controller.reset()
-                return
-            centre = np.array([(t.xyxy[0] + t.xyxy[2]) / 2, (t.xyxy[1] + t.xyxy[3]) / 2])
-            pitch_rate, yaw_rate = self.gimbal_controller.rates(centre, c.fx, c.fy, c.cx, c.cy,
-                                                                pose.camera_rotation(c), self.clock.now())
-            follower.gimbal(GimbalRateCommand(pitch_rate, yaw_rate), now)
-        elif fix is not None and self.store.home is not None:
-            vel = np.asarray(status.velocity, float)     # the target's filter: reset on every selection, bounded
-            if decision.output == "beacon":            # the autopilot flies to the beacon itself
-                lat, lon, alt = ned_to_geodetic(*fix.position_ned, *self.store.home)
-                vel_ned = tuple(float(v) if np.isfinite(v) else math.nan for v in vel)
-                follower.beacon(FollowBeacon(float(lat), float(lon), float(alt), vel_ned=vel_ned, time_boot_ms=boot_ms), now)
-                return
-            pose = self._result.pose
-            if pose is not None and pose.position_ned is not None and np.all(np.isfinite(vel)):
-                v = follow_velocity(fix.position_ned, vel, self._global_position(pose), self.follow_settings.vehicle)
-                follower.velocity(VelocitySetpoint(*v, time_boot_ms=boot_ms), now)
+    def _link_ok(self, now: float) -> bool:
+        """Live: the link's own state. Replay: its silence on the replay clock (the record stamp of
+        the newest message handled against the link timeout)."""
+        if not self.config.replay:
+            return bool(self.link is not None and self.link.link_ok)
+        return (self.link is not None and self._last_heard is not None
+                and now - self._last_heard <= self.link.config.link_timeout_s)
 
     # -- outputs ----------------------------------------------------------------------------------
     def _write_outputs(self, frame, status: TargetStatus, arrived_wall: float | None = None) -> None:
@@ -764,11 +690,8 @@ class Companion:
             self._tracks_out.write_frame(frame.index, [r.displayed(t) for t in r.tracks])
         if self._target_out is not None:
             t = status.track
-            box = None if t is None else self._result.display.get(t.track_id)
-            if t is not None and box is None:
-                box = self.pipeline.display_box(t.xyxy)
             self._target_out.write(frame.index, frame.time, status.state.value,
-                                   None if t is None else t.track_id, box, status.reacquired)
+                                   None if t is None else t.track_id, self._target_box(status), status.reacquired)
         if (self._video_out is not None or self._stream_out is not None) and (frame.width, frame.height) == self._image_size:
             text = f"frame {frame.index}  tracks {len(r.tracks)}  target: {status.state.value}"
             if status.track is not None:
@@ -777,10 +700,12 @@ class Companion:
                 text += f"  re-acquired x{self.target.reacquisitions}"
             tracks = [r.displayed(t) for t in r.tracks]
             lost = [r.displayed(t) for t in r.lost]
+            # a predicted target: the tracker's box under its id (if any) is not the target's
+            highlight = None if status.predicted else self.target.selected_id
             if self._video_out is not None:
-                self._video_out.write(frame.image, tracks, lost, self.target.selected_id, text)
+                self._video_out.write(frame.image, tracks, lost, highlight, text)
             if self._stream_out is not None:  # live: never blocks; the stream's own thread draws and encodes
-                self._stream_out.submit(frame.index, frame.image, tracks, lost, self.target.selected_id, text,
+                self._stream_out.submit(frame.index, frame.image, tracks, lost, highlight, text,
                                         t_frame=arrived_wall)
 
     def summary(self) -> dict:
@@ -809,7 +734,7 @@ class Companion:
             "selection_events": s.selection_events,
             "reacquisitions": self.target.reacquisitions,
             "camera_assumed": not self.geometry,
-            "follow": dict(s.follow),
+            "follow": dict(self.follow.decisions),
             "messages_sent": dict(s.messages_sent),
             "messages_received": s.messages_received,
             "telemetry": self.store.summary(),
