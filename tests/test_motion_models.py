@@ -21,14 +21,17 @@ from dmtrack.motion.weights_file import WeightsError, load_weights, save_weights
 
 def _inputs(b=5, T=8, seed=0):
     g = torch.Generator().manual_seed(seed)
+    since = torch.randint(1, 12, (b,), generator=g).float()
+    missing = torch.from_numpy(H.missing_mask(since.numpy(), T))
     return (torch.randn(b, T, 8, generator=g), torch.randn(b, 8, generator=g), torch.randn(b, 8, generator=g),
-            torch.rand(b, 8, generator=g) + 0.01)
+            torch.rand(b, 8, generator=g) + 0.01, missing, since)
 
 
 @pytest.mark.parametrize("predictor", ["deform", "mamba", "lstm"])
 @pytest.mark.parametrize("fusion", ["none", "average", "gate"])
-def test_shapes(predictor, fusion):
-    net = MotionNet(MotionNetConfig(predictor=predictor))
+@pytest.mark.parametrize("conditioned", [False, True])
+def test_shapes(predictor, fusion, conditioned):
+    net = MotionNet(MotionNetConfig(predictor=predictor, conditioned=conditioned))
     x_mam, alpha, sigma_mam = net(*_inputs())
     assert x_mam.shape == alpha.shape == sigma_mam.shape == (5, 8)
     assert (alpha > 0).all() and (alpha < 1).all() and (sigma_mam > 0).all()
@@ -124,6 +127,26 @@ def test_training_windows_use_the_tracker_history_rule():
         np.testing.assert_allclose(ws.history[t - 1], nz.history[0], atol=1e-4)
 
 
+def test_missing_mask_flags_the_coasted_entries():
+    m = H.missing_mask(np.array([1, 2, 4, 30]), 8)
+    np.testing.assert_array_equal(m[0], np.zeros(8))  # matched in the previous frame: nothing coasted
+    np.testing.assert_array_equal(m[1], [0, 0, 0, 0, 0, 0, 0, 1])
+    np.testing.assert_array_equal(m[2], [0, 0, 0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(m[3], np.ones(8))  # lost longer than the history
+
+
+def test_offsets_can_reach_the_newest_entry():
+    """OffsetNet saturates at T - 1 for a finite MLP output (issue 16: a bare sigmoid never got there)."""
+    from dmtrack.motion.deform_mamba import OffsetNet
+
+    off = OffsetNet(DeformConfig())
+    with torch.no_grad():
+        off.mlp[2].bias.fill_(4.0)  # sigmoid(4) = 0.982 < 1: short of T - 1 without the margin
+        off.mlp[2].weight.zero_()
+    o = off(torch.zeros(2, 8, 8))
+    assert torch.allclose(o, torch.full((2, 4), 7.0))
+
+
 def test_normalize_roundtrip_and_cv_guess():
     rng = np.random.default_rng(1)
     hist = rng.uniform(20, 200, size=(6, 8, 8))
@@ -134,21 +157,28 @@ def test_normalize_roundtrip_and_cv_guess():
 
 
 @pytest.mark.parametrize("backend", ["jit", "onnx"])
-def test_execution_paths_agree_with_eager(backend):
+@pytest.mark.parametrize("conditioned", [False, True])
+def test_execution_paths_agree_with_eager(backend, conditioned):
+    """The exported paths (TorchScript trace + freeze, ONNX Runtime) against eager PyTorch, the
+    reference, for lost ages k = 1 … 20 in one batch."""
     if backend == "onnx":
         pytest.importorskip("onnxruntime")
     torch.manual_seed(0)
-    net = MotionNet(MotionNetConfig())
+    net = MotionNet(MotionNetConfig(conditioned=conditioned))
     torch.nn.init.normal_(net.predictor.head.proj.weight, std=0.1)
     rng = np.random.default_rng(0)
     hist = rng.uniform(50, 150, size=(7, 8, 8))
     hist[:, :, 4:] = rng.normal(0, 2, size=(7, 8, 4))
     kal, sig = hist[:, -1] + 1.0, np.full((7, 8), 3.0)
-    ref = LearnedMotion(net, "gate", backend="eager", threads=None).predict(hist, np.full(7, 8), kal, sig)
+    since = np.array([1, 2, 3, 5, 8, 13, 20])
+    eager = LearnedMotion(net, "gate", backend="eager", threads=None)
+    ref = eager.predict(hist, np.full(7, 8), kal, sig, since)
+    if conditioned:  # the horizon reaches the output (else this test could not tell k apart)
+        assert np.abs(eager.predict(hist, np.full(7, 8), kal, sig)[0] - ref[0]).max() > 1e-3
     other = LearnedMotion(net, "gate", backend=backend, threads=None)
     assert other.backend == backend
     for n in (7, 2):  # a batch size other than the traced one
-        got = other.predict(hist[:n], np.full(n, 8), kal[:n], sig[:n])
+        got = other.predict(hist[:n], np.full(n, 8), kal[:n], sig[:n], since[:n])
         np.testing.assert_allclose(got[0], ref[0][:n], rtol=1e-4, atol=1e-3)
         np.testing.assert_allclose(got[1], ref[1][:n], rtol=1e-4, atol=1e-3)
     empty = other.predict(np.zeros((0, 8, 8)), np.zeros(0), np.zeros((0, 8)), np.zeros((0, 8)))

@@ -23,9 +23,14 @@ def test_loss_by_hand():
     sigma = torch.ones(1, 8)
     sigma[0, 0] = 2.0
     target = torch.zeros(1, 8)
-    # L1 = 1/8; NLL = ½·1²/2² + log 2 (other dims: 0 + log 1)
-    expected = 1.0 * (1 / 8) + 0.2 * (0.5 * 0.25 + math.log(2.0))
+    # L1 summed over the dimensions = 1 (the paper's 1 : 0.2); NLL = ½·1²/2² + log 2 (other dims: 0 + log 1)
+    expected = 1.0 * 1.0 + 0.2 * (0.5 * 0.25 + math.log(2.0))
     assert motion_loss(x, sigma, target).item() == pytest.approx(expected, abs=1e-6)
+    # the NLL against the observation z: |x - z| = 3 in dim 0 (σ 2), 1 in dim 1 (σ 1)
+    z = torch.zeros(1, 8)
+    z[0, 0], z[0, 1] = -2.0, 1.0
+    expected = 1.0 + 0.2 * (0.5 * 9 / 4 + math.log(2.0) + 0.5 * 1)
+    assert motion_loss(x, sigma, target, observed=z).item() == pytest.approx(expected, abs=1e-6)
 
 
 def test_tiny_training_run_lowers_the_loss(tmp_path):

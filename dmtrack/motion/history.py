@@ -4,6 +4,11 @@ An entry is [cx, cy, a, h, vx, vy, va, vh]: the box of the matched detection (or
 when the track was not matched) and its per-frame difference with the previous entry (zero for the
 first entry). Tracks younger than T frames are front-padded by repeating their oldest entry with
 zero velocity. Training windows (dmtrack.train) are built with `window_from_boxes`, the same rule.
+
+A track last matched k frames ago (k = frames since observation, 1 for a track matched in the
+previous frame) has coasted k - 1 frames, so its k - 1 newest entries are predicted boxes:
+`missing_mask` flags them. Earlier gaps are not flagged (the tracker keeps no per-entry record;
+training windows follow the same rule, dmtrack.train.windows).
 """
 from __future__ import annotations
 
@@ -50,3 +55,11 @@ def window_from_boxes(box_states: np.ndarray, T: int) -> tuple[np.ndarray, int]:
     hist = init_histories(entries[:1], T)[0]  # (T, 8) padding = oldest kept entry, zero velocity
     hist[T - n:] = entries
     return hist, n
+
+
+def missing_mask(since: np.ndarray, T: int) -> np.ndarray:
+    """since (N,) frames since the last observation (>= 1) -> (N, T) float32, 1 on the newest
+    min(k - 1, T) entries (the coasted ones), 0 elsewhere."""
+    since = np.asarray(since, dtype=np.int64)
+    coasted = np.clip(since - 1, 0, T)[:, None]  # (N, 1)
+    return (np.arange(T)[None, :] >= T - coasted).astype(np.float32)

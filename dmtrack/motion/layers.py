@@ -8,14 +8,15 @@ import torch
 from torch import nn
 
 STATE_DIM = 8  # [cx, cy, a, h, vx, vy, va, vh], normalised (dmtrack.motion.normalize)
+COND_DIM = STATE_DIM + 2  # + [missing, log k] per entry when the net is horizon-conditioned (net.condition)
 
 
 class StateTokenizer(nn.Module):
-    """Z = LayerNorm(Linear(x)): states (b, l, 8) -> tokens (b, l, d)."""
+    """Z = LayerNorm(Linear(x)): entries (b, l, f) -> tokens (b, l, d); f = 8, or 10 conditioned."""
 
-    def __init__(self, d_model: int) -> None:
+    def __init__(self, d_model: int, in_dim: int = STATE_DIM) -> None:
         super().__init__()
-        self.proj = nn.Linear(STATE_DIM, d_model)
+        self.proj = nn.Linear(in_dim, d_model)
         self.norm = nn.LayerNorm(d_model)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

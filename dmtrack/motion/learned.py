@@ -1,6 +1,7 @@
 """LearnedMotion: the MotionModel that runs a torch predictor (+ fusion) for all live tracks at once.
 
-One call per frame: the tracker's (N, T, 8) history array and (N, 8) Kalman prior go through
+One call per frame: the tracker's (N, T, 8) history array, (N, 8) Kalman prior and, for a
+horizon-conditioned net, frames since observation (N,) and missing mask (N, T) go through
 dmtrack.motion.normalize (numpy), one forward pass of the network under torch.inference_mode()
 (float32, no per-track tensors), and back to absolute pixels. `lengths` is not needed: younger
 tracks are already padded in the array (dmtrack.motion.history), the same padding training sees.
@@ -21,13 +22,14 @@ import warnings
 import numpy as np
 import torch
 
+from dmtrack.motion import history
 from dmtrack.motion.base import MotionModel
 from dmtrack.motion.net import FusedNet, MotionNet
 from dmtrack.motion.normalize import denormalize, normalize
 
 log = logging.getLogger(__name__)
 BACKENDS = ("auto", "jit", "onnx", "eager")
-_INPUTS = ("history", "cv", "kalman", "kalman_sigma")
+_INPUTS = ("history", "cv", "kalman", "kalman_sigma", "missing", "since")
 
 
 class LearnedMotion(MotionModel):
@@ -58,7 +60,7 @@ class LearnedMotion(MotionModel):
         T = self.history_length
         p = next(self.net.parameters())
         z = lambda *s: torch.zeros(*s, dtype=p.dtype, device=p.device)  # noqa: E731
-        return (z(n, T, 8), z(n, 8), z(n, 8), z(n, 8).add_(0.1))
+        return (z(n, T, 8), z(n, 8), z(n, 8), z(n, 8).add_(0.1), z(n, T), z(n).add_(1.0))
 
     def _build(self, backend: str):
         if backend in ("jit", "auto"):
@@ -101,14 +103,21 @@ class LearnedMotion(MotionModel):
         return run
 
     # --- MotionModel ------------------------------------------------------------------------------
-    def predict(self, histories, lengths, kalman_state, kalman_sigma):
+    def predict(self, histories, lengths, kalman_state, kalman_sigma, since=None, missing=None):
         histories = np.asarray(histories)
-        if histories.ndim != 3 or histories.shape[1:] != (self.history_length, 8):
-            raise ValueError(f"histories must be (N, {self.history_length}, 8), got {histories.shape}")
-        if len(histories) == 0:
+        T = self.history_length
+        if histories.ndim != 3 or histories.shape[1:] != (T, 8):
+            raise ValueError(f"histories must be (N, {T}, 8), got {histories.shape}")
+        n = len(histories)
+        if n == 0:
             return np.zeros((0, 8)), np.zeros((0, 8))
+        since = np.ones(n, np.float32) if since is None else np.asarray(since, np.float32)
+        missing = history.missing_mask(since, T) if missing is None else np.asarray(missing, np.float32)
+        if since.shape != (n,) or missing.shape != (n, T):
+            raise ValueError(f"since must be ({n},) and missing ({n}, {T}), got {since.shape} and {missing.shape}")
         nz = normalize(histories, kalman_state, kalman_sigma)
-        xs = tuple(torch.from_numpy(a) for a in (nz.history, nz.cv, nz.kalman, nz.kalman_sigma))
+        xs = tuple(torch.from_numpy(np.ascontiguousarray(a))
+                   for a in (nz.history, nz.cv, nz.kalman, nz.kalman_sigma, missing, since))
         with torch.inference_mode():
             state_n, sigma_n = self._run(*xs)  # (N, 8) each, normalised
         return denormalize(state_n.numpy(), sigma_n.numpy(), nz.offset, nz.scale)

@@ -22,11 +22,12 @@ class LSTMConfig:
 
 
 class LSTMPredictor(nn.Module):
-    """x (b, T, 8) normalised history -> residual (b, 8) on the constant-velocity guess."""
+    """x (b, T, f) normalised history (f = 8, or 10 conditioned) -> residual (b, 8) on the
+    constant-velocity guess."""
 
-    def __init__(self, cfg: LSTMConfig) -> None:
+    def __init__(self, cfg: LSTMConfig, in_dim: int = 8) -> None:
         super().__init__()
-        self.tokenize = StateTokenizer(cfg.d_model)
+        self.tokenize = StateTokenizer(cfg.d_model, in_dim)
         self.lstm = nn.LSTM(cfg.d_model, cfg.d_model, num_layers=cfg.n_layers, batch_first=True)
         self.head = StateHead(cfg.d_model)
 

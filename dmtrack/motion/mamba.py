@@ -158,14 +158,15 @@ class MambaEncoder(nn.Module):
 class MambaPredictor(nn.Module):
     """Plain Mamba predictor (the ablation without deformable offsets): tokens are all T states.
 
-    x (b, T, 8) normalised history -> residual (b, 8) on the constant-velocity guess.
+    x (b, T, f) normalised history (f = 8, or 10 conditioned) -> residual (b, 8) on the
+    constant-velocity guess.
     """
 
-    def __init__(self, cfg: MambaConfig) -> None:
+    def __init__(self, cfg: MambaConfig, in_dim: int = 8) -> None:
         super().__init__()
         from dmtrack.motion.layers import StateHead, StateTokenizer
 
-        self.tokenize = StateTokenizer(cfg.d_model)
+        self.tokenize = StateTokenizer(cfg.d_model, in_dim)
         self.encoder = MambaEncoder(cfg)
         self.head = StateHead(cfg.d_model)
 

@@ -3,7 +3,16 @@
 Axis glossary: b batch (tracks), t history steps (T), s = 8 state dimensions; all normalised
 (dmtrack.motion.normalize).
 
-    residual = predictor(X)               X (b, T, 8) -> (b, 8)
+Horizon conditioning (`MotionNetConfig.conditioned`, issue 16): a lost track's history ends in
+k - 1 coasted entries (the tracker's Kalman prediction on unmatched frames, dmtrack.motion.history)
+and the state asked for lies k frames after its last observation. Every entry then carries two more
+features, its missing flag m_t and log k (the same for all entries):
+
+    X' = [X, m, log k]                    (b, T, 10)   condition(history, missing, since)
+
+so one forward pass predicts any lost age k = 1 … max_time_lost. An unconditioned net reads X alone.
+
+    residual = predictor(X')              X' (b, T, 8 | 10) -> (b, 8)
     x_mam    = x_cv + residual            (b, 8)
     α, σ_mam = MotionGate(x_kal, σ_kal, x_mam)
     x, σ     = fuse(fusion, ...)          (b, 8) each
@@ -21,6 +30,7 @@ from torch import nn
 from dmtrack.motion.deform_mamba import DeformConfig, DeformMamba
 from dmtrack.motion.lstm import LSTMConfig, LSTMPredictor
 from dmtrack.motion.mamba import MambaConfig, MambaPredictor
+from dmtrack.motion.layers import COND_DIM, STATE_DIM
 from dmtrack.motion.motion_gate import FUSIONS, GateConfig, MotionGate, fuse
 
 PREDICTORS = ("lstm", "mamba", "deform")
@@ -42,6 +52,7 @@ class MotionNetConfig:
     lstm_layers: int = 2
     gate_hidden: int = 64
     sigma_eps: float = 5e-3  # ε of σ_mam, normalised units (= normalize.SIGMA_MIN)
+    conditioned: bool = False  # entries carry [missing, log k] (module docstring); files before issue 16: False
 
     def __post_init__(self) -> None:
         if self.predictor not in PREDICTORS:
@@ -50,6 +61,11 @@ class MotionNetConfig:
 
         check_field_types(self, "MotionNetConfig", minimum=1, skip=("sigma_eps",))  # sizes: integers >= 1
         check_field_types(self, "MotionNetConfig", minimum=1e-12)
+
+    @property
+    def in_dim(self) -> int:
+        """Features per history entry: 8, or 10 when conditioned."""
+        return COND_DIM if self.conditioned else STATE_DIM
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -66,14 +82,24 @@ class MotionNetConfig:
 def build_predictor(cfg: MotionNetConfig) -> nn.Module:
     mamba = MambaConfig(cfg.d_model, cfg.n_layers, cfg.d_state, cfg.expand, cfg.d_conv)
     if cfg.predictor == "deform":
-        return DeformMamba(mamba, DeformConfig(cfg.history_length, cfg.n_keyframes, cfg.offset_hidden))
+        return DeformMamba(mamba, DeformConfig(cfg.history_length, cfg.n_keyframes, cfg.offset_hidden), cfg.in_dim)
     if cfg.predictor == "mamba":
-        return MambaPredictor(mamba)
-    return LSTMPredictor(LSTMConfig(cfg.d_model, cfg.lstm_layers))
+        return MambaPredictor(mamba, cfg.in_dim)
+    return LSTMPredictor(LSTMConfig(cfg.d_model, cfg.lstm_layers), cfg.in_dim)
+
+
+def condition(history: torch.Tensor, missing: torch.Tensor, since: torch.Tensor) -> torch.Tensor:
+    """X' = [X, m, log k]: history (b, T, 8), missing (b, T) 0/1, since (b,) k >= 1 -> (b, T, 10)."""
+    logk = torch.log(since.clamp(min=1.0))[:, None, None].expand(-1, history.shape[1], 1)  # (b, T, 1)
+    return torch.cat([history, missing[..., None], logk], dim=-1)
 
 
 class MotionNet(nn.Module):
-    """Predictor + gate. forward -> (x_mam, α, σ_mam), each (b, 8) normalised."""
+    """Predictor + gate. forward -> (x_mam, α, σ_mam), each (b, 8) normalised.
+
+    Inputs: history (b, T, 8), cv, kalman, kalman_sigma (b, 8), missing (b, T), since (b,)
+    (the last two are read only by a conditioned net).
+    """
 
     def __init__(self, cfg: MotionNetConfig) -> None:
         super().__init__()
@@ -81,8 +107,13 @@ class MotionNet(nn.Module):
         self.predictor = build_predictor(cfg)
         self.gate = MotionGate(GateConfig(cfg.gate_hidden, cfg.sigma_eps))
 
-    def forward(self, history, cv, kalman, kalman_sigma):
-        x_mam = cv + self.predictor(history)  # (b, 8)
+    def residual(self, history, missing, since):
+        """The predictor's residual (b, 8) on the constant-velocity guess."""
+        x = condition(history, missing, since) if self.cfg.conditioned else history
+        return self.predictor(x)
+
+    def forward(self, history, cv, kalman, kalman_sigma, missing, since):
+        x_mam = cv + self.residual(history, missing, since)  # (b, 8)
         # the gate reads x_mam but sends no gradient back into it: otherwise training trades the
         # predictor's accuracy for gate features (measured: x_mam L1 3x worse than constant velocity)
         alpha, sigma_mam = self.gate(kalman, kalman_sigma, x_mam.detach())  # (b, 8) each
@@ -90,7 +121,7 @@ class MotionNet(nn.Module):
 
 
 class FusedNet(nn.Module):
-    """MotionNet read in one fusion mode: (history, cv, kalman, kalman_sigma) -> (state, sigma).
+    """MotionNet read in one fusion mode: (history, cv, kalman, kalman_sigma, missing, since) -> (state, sigma).
 
     This is the graph that runs per frame (eager, traced or exported to ONNX).
     """
@@ -102,8 +133,8 @@ class FusedNet(nn.Module):
         self.net = net
         self.fusion = fusion
 
-    def forward(self, history, cv, kalman, kalman_sigma):
-        x_mam = cv + self.net.predictor(history)  # (b, 8)
+    def forward(self, history, cv, kalman, kalman_sigma, missing, since):
+        x_mam = cv + self.net.residual(history, missing, since)  # (b, 8)
         if self.fusion == "none":
             return x_mam, kalman_sigma
         alpha, sigma_mam = self.net.gate(kalman, kalman_sigma, x_mam)

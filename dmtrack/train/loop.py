@@ -1,5 +1,10 @@
 """The training loop: windows -> MotionNet (predictor + gate), AdamW, warm-up, checkpoints, DDP.
 
+The DeformMamba offset network has its own learning rate (lr · offset_lr_mult): at the shared
+rate its offsets hardly moved from their initialisation (issue 16). Training stops early when the
+validation loss has not improved for `patience` epochs, or when `max_minutes` have passed (the
+weights are always those of the best validation epoch).
+
 Distributed: started under torchrun (WORLD_SIZE > 1 in the environment) or by a caller that already
 initialised torch.distributed, the model is wrapped in DistributedDataParallel, every rank reads a
 DistributedSampler shard of the training windows, and only rank 0 writes the progress bar, the CSV
@@ -26,11 +31,11 @@ from torch.utils.data import DataLoader, DistributedSampler, RandomSampler, Tens
 from dmtrack.motion.net import MotionNet, MotionNetConfig
 from dmtrack.motion.weights_file import save_weights
 from dmtrack.train.data import load_tracks
-from dmtrack.train.loss import motion_loss
+from dmtrack.train.loss import l1, motion_loss
 from dmtrack.train.windows import AugmentConfig, WindowSet, build_windows
 
 log = logging.getLogger(__name__)
-CKPT_VERSION = 1
+CKPT_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,10 @@ class TrainConfig:
     max_tracks: int = 0  # cap on training tracks (random subset, before windows; val gets the same fraction), 0 = all
     seed: int = 0
     threads: int = 1  # torch intra-op threads (1: measured fastest on the 2-core CPU), 0 = torch's default
+    offset_lr_mult: float = 1.0  # learning rate of the DeformMamba offset network, × lr
+    patience: int = 0  # stop after this many epochs without a better validation loss, 0 = never
+    max_minutes: float = 0.0  # stop after the epoch that passes this wall time, 0 = no cap
+    observed: bool = False  # observations from the recordings' det.txt (dmtrack.train.data), not synthetic
     model: MotionNetConfig = field(default_factory=MotionNetConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
@@ -105,19 +114,34 @@ def split_tracks(tracks: list[np.ndarray], val_fraction: float, seed: int):
     return [tracks[i] for i in order[n_val:]], [tracks[i] for i in order[:n_val]] or [tracks[order[0]]]
 
 
+_FIELDS = ("history", "cv", "kalman", "kalman_sigma", "missing", "since", "target", "target_obs")
+
+
 def tensors(ws: WindowSet, device) -> tuple[torch.Tensor, ...]:
-    return tuple(torch.from_numpy(np.ascontiguousarray(a)).to(device) for a in (ws.history, ws.cv, ws.kalman, ws.kalman_sigma, ws.target))
+    """The WindowSet arrays a batch carries, in _FIELDS order."""
+    return tuple(torch.from_numpy(np.ascontiguousarray(getattr(ws, k))).to(device) for k in _FIELDS)
 
 
 def batch_loss(net, batch, cfg: TrainConfig):
-    """-> (loss, dict of parts) for one batch (history, cv, kalman, kalman_sigma, target)."""
-    hist, cv, kal, sig, target = batch
-    x_mam, alpha, sigma_mam = net(hist, cv, kal, sig)
+    """-> (loss, dict of parts) for one batch of _FIELDS tensors."""
+    hist, cv, kal, sig, missing, since, target, target_obs = batch
+    x_mam, alpha, sigma_mam = net(hist, cv, kal, sig, missing, since)
     x = alpha * kal + (1 - alpha) * x_mam  # gated fusion (dmtrack.motion.motion_gate)
     sigma = alpha * sig + (1 - alpha) * sigma_mam
-    main = motion_loss(x, sigma, target, cfg.w_l1, cfg.w_nll)
-    aux = (x_mam - target).abs().mean()
-    return main + cfg.aux_l1 * aux, {"loss": main.detach(), "l1_mam": aux.detach(), "l1_fuse": (x - target).abs().mean().detach()}
+    main = motion_loss(x, sigma, target, cfg.w_l1, cfg.w_nll, target_obs)
+    aux = l1(x_mam, target)
+    return main + cfg.aux_l1 * aux, {"loss": main.detach(), "l1_mam": aux.detach(), "l1_fuse": l1(x, target).detach()}
+
+
+def param_groups(net: MotionNet, cfg: TrainConfig) -> list[dict]:
+    """AdamW groups: the offset network (lr · offset_lr_mult) and everything else (lr)."""
+    offsets = getattr(net.predictor, "offsets", None)
+    own = {id(p) for p in offsets.parameters()} if offsets is not None else set()
+    rest = [p for p in net.parameters() if id(p) not in own]
+    groups = [{"params": rest, "lr": cfg.lr}]
+    if own:
+        groups.append({"params": list(offsets.parameters()), "lr": cfg.lr * cfg.offset_lr_mult})
+    return groups
 
 
 @torch.no_grad()
@@ -190,7 +214,7 @@ def train(
     if isinstance(data, tuple):
         train_tracks, val_tracks = data
     else:
-        tracks, files = load_tracks(list(data))
+        tracks, files = load_tracks(list(data), observed=cfg.observed)
         train_tracks, val_tracks = split_tracks(tracks, cfg.val_fraction, cfg.seed)
     if cfg.max_tracks and len(train_tracks) > cfg.max_tracks:
         rng = np.random.default_rng(cfg.seed)
@@ -213,7 +237,7 @@ def train(
     # 2. model, optimiser, schedule
     net = MotionNet(cfg.model).to(dev)
     model = torch.nn.parallel.DistributedDataParallel(net) if world > 1 else net
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(param_groups(net, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay)
     dataset = TensorDataset(*train_t)
     g = torch.Generator().manual_seed(cfg.seed)
     sampler = DistributedSampler(dataset, world, rank, shuffle=True, seed=cfg.seed) if world > 1 else RandomSampler(dataset, generator=g)
@@ -224,7 +248,7 @@ def train(
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _lr_factor(s, warmup, total, cfg.schedule))
 
     # 3. resume
-    start_epoch, best, history = 0, math.inf, []
+    start_epoch, best, history, stale = 0, math.inf, [], 0
     ckpt_path = workdir / "last.pt"
     if resume and ckpt_path.is_file():
         ck = torch.load(str(ckpt_path), map_location=dev, weights_only=False)
@@ -233,7 +257,7 @@ def train(
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optim"])
         sched.load_state_dict(ck["sched"])
-        start_epoch, best, history = ck["epoch"] + 1, ck["best"], ck["history"]
+        start_epoch, best, history, stale = ck["epoch"] + 1, ck["best"], ck["history"], ck["stale"]
         if main_rank:
             log.info("resumed from %s at epoch %d", ckpt_path, start_epoch + 1)
 
@@ -243,7 +267,8 @@ def train(
     if main_rank and (start_epoch == 0 or not csv_path.is_file()):
         with open(csv_path, "w", newline="") as f:
             csv.writer(f).writerow(fields)
-    best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    best_state = ck["best_state"] if start_epoch else {k: v.detach().clone() for k, v in net.state_dict().items()}
+    stopped = "all epochs"
     for epoch in range(start_epoch, cfg.epochs):
         if isinstance(sampler, DistributedSampler):
             sampler.set_epoch(epoch)
@@ -271,8 +296,10 @@ def train(
                "val_l1_fuse": val["l1_fuse"], "lr": sched.get_last_lr()[0], "wall_s": time.perf_counter() - t_start}
         history.append(row)
         if val["loss"] < best:
-            best = val["loss"]
+            best, stale = val["loss"], 0
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        else:
+            stale += 1
         if main_rank:
             with open(csv_path, "a", newline="") as f:
                 csv.writer(f).writerow([f"{row[k]:.6g}" if isinstance(row[k], float) else row[k] for k in fields])
@@ -280,16 +307,20 @@ def train(
                      row["train_loss"], val["loss"], val["l1_mam"], val["l1_fuse"])
             torch.save({"version": CKPT_VERSION, "config": cfg.to_dict(), "model": net.state_dict(), "optim": opt.state_dict(),
                         "sched": sched.state_dict(), "epoch": epoch, "best": best, "history": history,
-                        "best_state": best_state}, str(ckpt_path))
+                        "best_state": best_state, "stale": stale}, str(ckpt_path))
+        if cfg.patience and stale >= cfg.patience:
+            stopped = f"early stop: no better validation loss for {stale} epochs"
+            break
+        if cfg.max_minutes and row["wall_s"] >= 60 * cfg.max_minutes:
+            stopped = f"time cap: {cfg.max_minutes:g} min"
+            break
 
     # 5. the weights file: the best validation epoch
     wall = time.perf_counter() - t_start
-    summary = {"epochs": cfg.epochs, "train_windows": len(train_ws), "val_windows": len(val_ws),
+    summary = {"epochs": cfg.epochs, "epochs_run": len(history), "stopped": stopped, "train_windows": len(train_ws), "val_windows": len(val_ws),
                "train_tracks": len(train_tracks), "val_tracks": len(val_tracks), "best_val_loss": best,
                "history": history, "wall_s": wall, "data_s": t_data, "world_size": world, "files": len(files)}
     if main_rank:
-        if resume and ckpt_path.is_file() and start_epoch >= cfg.epochs:
-            best_state = torch.load(str(ckpt_path), map_location="cpu", weights_only=False)["best_state"]
         net.load_state_dict(best_state)
         save_weights(out, net.cpu(), {**(meta or {}), "train_config": cfg.to_dict(), **{k: v for k, v in summary.items()}})
     if world > 1:
