@@ -81,6 +81,18 @@ class TrackerConfig:
       fusion            "none" | "average" | "gate"
       weights           path to learned weights (None: the shipped ones)
       history_length    T, states kept per track for the learned model
+      model_max_since   the motion model predicts the tracks last matched at most this many frames
+                        ago (k = 1: matched in the previous frame), in one forward pass conditioned
+                        on k (a horizon-conditioned weights file; others only ever get k = 1);
+                        older lost tracks keep the Kalman prediction. bench/bench_coast.py prints,
+                        per lost age, which of the two predicts better on the tune split
+    Recovery of lost tracks (dmtrack.tracker._scores):
+      lost_gate         "iou": a lost track may take a detection only at IoU >= the stage's gate,
+                        like any track; "sigma": also when the detection's centre lies within
+                        lost_gate_chi2 of the predicted centre in the prediction's σ (the model's
+                        σ, trained against the detection it gates; for a Kalman prediction σ² + R)
+                        and its height within a factor 2; such a pair scores max(IoU, exp(-d²/2))
+      lost_gate_chi2    d² bound of the σ gate (9.21: 99 % of a 2-D Gaussian)
     Kalman noise (dmtrack.kalman):
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
@@ -108,6 +120,9 @@ class TrackerConfig:
     fusion: str = "none"
     weights: str | None = None
     history_length: int = 8
+    model_max_since: int = 1
+    lost_gate: str = "iou"
+    lost_gate_chi2: float = 9.21
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     kalman_noise: str = "height"
@@ -137,6 +152,7 @@ _CHOICES = {
     "second_stage": ("tracked", "all"),
     "report": ("posterior", "detection"),
     "uam_sigma": ("prediction", "innovation"),
+    "lost_gate": ("iou", "sigma"),
 }
 _UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
                   "match_iou_new", "duplicate_iou")
@@ -166,6 +182,9 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
             raise ConfigError(f"{source}: field '{name}' must be one of {', '.join(valid)}; got {getattr(cfg, name)!r}")
     if cfg.low_score > cfg.high_score:
         raise ConfigError(f"{source}: low_score ({cfg.low_score}) must not exceed high_score ({cfg.high_score})")
+    if cfg.model_max_since < 1 or cfg.lost_gate_chi2 <= 0:
+        raise ConfigError(f"{source}: model_max_since >= 1 and lost_gate_chi2 > 0 are required, got "
+                          f"{cfg.model_max_since} and {cfg.lost_gate_chi2}")
     if cfg.uam_speed_gain < 0:
         raise ConfigError(f"{source}: field 'uam_speed_gain' must be >= 0, got {cfg.uam_speed_gain}")
     if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2 or cfg.max_detections < 1:

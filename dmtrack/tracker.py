@@ -91,6 +91,7 @@ class Tracker:
         self.frame_index = 0
         self._last_time: float | None = None
         self._assoc_mean: np.ndarray | None = None
+        self._model_rows: np.ndarray | None = None  # rows the motion model predicted this frame
         self.dropped_detections = 0  # non-finite or empty boxes rejected so far
 
     @property
@@ -222,11 +223,14 @@ class Tracker:
         The learned prediction (and its σ) is what association sees: it chooses which detection
         continues a track. The Kalman filter keeps its own prior for the update, so a poor learned
         prediction never enters the filter's state or velocity (when it did, the drift compounded
-        and identity switches doubled: bench/RESULTS_ablations.md). It applies to tracks matched in
-        the previous frame, whose histories end in observed boxes as in training; coasting tracks
-        use the Kalman prediction, which drifts less.
+        and identity switches doubled: bench/RESULTS_ablations.md). The model is asked for the
+        tracks last matched k <= model_max_since frames ago (k = 1 only, unless the model is
+        horizon-conditioned): their histories end in k - 1 coasted entries, flagged by the
+        missing mask, and one forward pass predicts every k. Older lost tracks keep the Kalman
+        prediction (bench/bench_coast.py: where it predicts as well or better).
         """
         t = self._tracks
+        self._model_rows = None
         if not len(t):
             return
         mean = t.mean.copy()
@@ -236,15 +240,21 @@ class Tracker:
             mean, cov = self.kf.predict(mean, cov)
         sigma_kal = sigma_of(cov)
         sigma = sigma_kal
-        if not isinstance(self.motion, KalmanMotion) and steps == 1:  # the model predicts one frame ahead
-            fresh = np.flatnonzero(t.last_frame == self.frame_index - 1)  # matched in the previous frame
-            if len(fresh):
-                state, sigma_fresh = self.motion.predict(t.hist[fresh], t.hist_len[fresh], mean[fresh], sigma_kal[fresh])
+        if not isinstance(self.motion, KalmanMotion) and steps == 1:  # histories hold every frame
+            since = self.frame_index - t.last_frame  # (N,) frames since the last match, >= 1
+            max_since = self.config.model_max_since if self.motion.conditioned else 1
+            ask = np.flatnonzero(since <= max_since)
+            if len(ask):
+                k = since[ask]
+                state, sigma_ask = self.motion.predict(t.hist[ask], t.hist_len[ask], mean[ask], sigma_kal[ask],
+                                                       k, history.missing_mask(k, self.T))
                 assoc = mean.copy()
-                assoc[fresh, :4] = state[:, :4]
+                assoc[ask, :4] = state[:, :4]
                 sigma = sigma_kal.copy()
-                sigma[fresh] = sigma_fresh
+                sigma[ask] = sigma_ask
                 self._assoc_mean = assoc
+                self._model_rows = np.zeros(len(t), bool)
+                self._model_rows[ask] = True
         t.mean, t.cov, t.sigma = mean, cov, sigma[:, :2]
 
     def _scores(self, dets: Detections, prev_centre: np.ndarray) -> None:
@@ -261,6 +271,28 @@ class Tracker:
             (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
         )
         self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None
+        self._lost_ok = self._lost_gate(predicted, dets) if cfg.lost_gate == "sigma" else None
+
+    def _lost_gate(self, predicted: np.ndarray, dets: Detections) -> np.ndarray:
+        """lost_gate="sigma" (TrackerConfig): lost-track pairs allowed by the σ gate (N, M); their
+        score becomes max(IoU, exp(-d²/2)). d² = Σ_xy (c_det - c_pred)² / σ̄², σ̄ the prediction's σ
+        (the model's, trained against the detection) or, for a Kalman prediction, sqrt(σ² + σ_R²)."""
+        t = self._tracks
+        ok = np.zeros(self._iou.shape, bool)
+        lost = np.flatnonzero(t.state == TrackState.LOST)
+        if not len(lost) or not len(dets):
+            return ok
+        sig2 = t.sigma[lost] ** 2  # (L, 2)
+        kalman = np.ones(len(lost), bool) if self._model_rows is None else ~self._model_rows[lost]
+        if kalman.any():
+            r = np.diagonal(self.kf.measurement_noise(t.mean[lost[kalman]]), axis1=1, axis2=2)[:, :2]
+            sig2[kalman] += r
+        z = xyxy_to_state(dets.xyxy)  # (M, 4)
+        d2 = (((z[None, :, :2] - predicted[lost, None, :2]) ** 2) / sig2[:, None, :]).sum(-1)  # (L, M)
+        ratio = z[None, :, 3] / np.maximum(predicted[lost, None, 3], 1e-6)
+        ok[lost] = (d2 <= self.config.lost_gate_chi2) & (ratio >= 0.5) & (ratio <= 2.0)
+        self._score[lost] = np.where(ok[lost], np.maximum(self._score[lost], np.exp(-0.5 * d2)), self._score[lost])
+        return ok
 
     def _match(self, track_idx, det_idx, min_iou, matched_det):
         """Associate the given tracks with the given detections; records matches in matched_det.
@@ -271,6 +303,8 @@ class Tracker:
             return track_idx, det_idx
         block = np.ix_(track_idx, det_idx)
         allowed = self._iou[block] >= min_iou
+        if self._lost_ok is not None:  # lost tracks: the σ gate as well (lost_gate="sigma")
+            allowed |= self._lost_ok[block]
         if self._same_class is not None:
             allowed &= self._same_class[block]
         pairs, rest_t, rest_d = assign(self._score[block], allowed)

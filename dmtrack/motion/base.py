@@ -30,6 +30,7 @@ class MotionModel(ABC):
 
     history_length: int = 8
     name: str = "base"
+    conditioned: bool = False  # reads since / missing: may predict lost tracks (dmtrack.tracker._predict)
 
     @abstractmethod
     def predict(

@@ -47,6 +47,7 @@ class LearnedMotion(MotionModel):
         self.net = net.eval()
         self.fusion = fusion
         self.history_length = net.cfg.history_length
+        self.conditioned = net.cfg.conditioned
         self.name = f"{net.cfg.predictor}+{fusion}"
         if threads is not None:
             torch.set_num_threads(threads)

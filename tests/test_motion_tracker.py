@@ -1,0 +1,87 @@
+"""The tracker asks a horizon-conditioned motion model for lost tracks, and recovers lost tracks with
+its predicted box and σ (issue 16; dmtrack.tracker._predict and the lost-track gate)."""
+import numpy as np
+
+from dmtrack import Tracker
+from dmtrack.config import TrackerConfig
+from dmtrack.motion.base import MotionModel
+
+
+class Probe(MotionModel):
+    """Records what the tracker passes; predicts `fixed` (a box) or the Kalman prior, with σ `sigma` px."""
+
+    history_length = 8
+    name = "probe"
+
+    def __init__(self, conditioned=True, fixed=None, sigma=None):
+        self.conditioned = conditioned
+        self.fixed, self.sigma, self.calls = fixed, sigma, []
+
+    def predict(self, histories, lengths, kalman_state, kalman_sigma, since=None, missing=None):
+        self.calls.append((np.asarray(since).copy(), np.asarray(missing).copy()))
+        state, sig = kalman_state.copy(), kalman_sigma.copy()
+        if self.fixed is not None:
+            state[:, :4] = self.fixed
+        if self.sigma is not None:
+            sig[:, :2] = self.sigma
+        return state, sig
+
+
+def _det(cx, cy=100.0, s=20.0):
+    return np.array([[cx - s / 2, cy - s / 2, cx + s / 2, cy + s / 2, 0.9, 0]])
+
+
+def _run(model, cfg, reappear_cx, gap=(11, 15)):
+    """An object moving +10 px/frame on frames 1..10 stops there, is undetected on the gap and is
+    detected again at reappear_cx; -> (id before the gap, id after)."""
+    tr = Tracker(cfg, motion_model=model)
+    ids = []
+    for f in range(1, 17):
+        if f <= 10:
+            dets = _det(100 + 10 * f)
+        elif gap[0] <= f <= gap[1]:
+            dets = np.zeros((0, 6))
+        else:
+            dets = _det(reappear_cx)
+        ids.append([t.track_id for t in tr.update(dets)])
+    return ids[9][0], (ids[15] or [None])[0]
+
+
+def test_conditioned_model_gets_lost_age_and_mask():
+    cfg = TrackerConfig(model_max_since=30, frame_rate=30)
+    probe = Probe()
+    _run(probe, cfg, 200.0)
+    since = [c[0].tolist() for c in probe.calls]
+    # frames 2..11 the track was matched in the previous frame; frame 12 is k = 2 ... frame 16 is k = 6
+    assert since[-5:] == [[2], [3], [4], [5], [6]]
+    np.testing.assert_array_equal(probe.calls[-1][1][0], [0, 0, 0, 1, 1, 1, 1, 1])  # 5 coasted entries
+    # model_max_since = 3: no call for k = 4..6; an unconditioned model only ever gets k = 1
+    probe = Probe()
+    _run(probe, cfg.replace(model_max_since=3), 200.0)
+    assert max(int(c[0].max()) for c in probe.calls) == 3
+    probe = Probe(conditioned=False)
+    _run(probe, cfg, 200.0)
+    assert {int(c[0].max()) for c in probe.calls} == {1}
+
+
+def test_model_box_reacquires_where_the_kalman_box_drifted_away():
+    """The object stopped at cx = 200 during the gap: the Kalman prior has moved on 60 px (IoU 0 with
+    a 20 px box), a model that predicts the stop keeps the identity."""
+    cfg = TrackerConfig(model_max_since=30, frame_rate=30)
+    stop = np.array([200.0, 100.0, 1.0, 20.0])
+    before, after = _run(Probe(fixed=stop), cfg, 200.0)
+    assert after == before
+    before, after = _run(Probe(fixed=stop), cfg.replace(model_max_since=1), 200.0)
+    assert after != before  # only the Kalman box for the lost track: not re-acquired (a newborn is unreported)
+
+
+def test_sigma_gate_uses_the_predicted_sigma():
+    """Kalman-drifted box (IoU 0), σ from the model: 100 px lets the detection in (d² = 0.36 + ...),
+    10 px does not (d² > 9.21), and lost_gate="iou" never does."""
+    cfg = TrackerConfig(model_max_since=30, frame_rate=30, lost_gate="sigma")
+    before, after = _run(Probe(sigma=100.0), cfg, 200.0)
+    assert after == before
+    before, after = _run(Probe(sigma=10.0), cfg, 200.0)
+    assert after != before
+    before, after = _run(Probe(sigma=100.0), cfg.replace(lost_gate="iou"), 200.0)
+    assert after != before
