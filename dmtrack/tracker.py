@@ -242,12 +242,12 @@ class Tracker:
         sigma = sigma_kal
         if not isinstance(self.motion, KalmanMotion) and steps == 1:  # histories hold every frame
             since = self.frame_index - t.last_frame  # (N,) frames since the last match, >= 1
-            max_since = self.config.model_max_since if self.motion.conditioned else 1
-            ask = np.flatnonzero(since <= max_since)
+            conditioned = getattr(self.motion, "conditioned", False)
+            ask = np.flatnonzero(since <= (self.config.model_max_since if conditioned else 1))
             if len(ask):
                 k = since[ask]
-                state, sigma_ask = self.motion.predict(t.hist[ask], t.hist_len[ask], mean[ask], sigma_kal[ask],
-                                                       k, history.missing_mask(k, self.T))
+                extra = (k, history.missing_mask(k, self.T)) if conditioned else ()  # older models: 4 arguments
+                state, sigma_ask = self.motion.predict(t.hist[ask], t.hist_len[ask], mean[ask], sigma_kal[ask], *extra)
                 assoc = mean.copy()
                 assoc[ask, :4] = state[:, :4]
                 sigma = sigma_kal.copy()

@@ -18,7 +18,9 @@ class Probe(MotionModel):
         self.fixed, self.sigma, self.calls = fixed, sigma, []
 
     def predict(self, histories, lengths, kalman_state, kalman_sigma, since=None, missing=None):
-        self.calls.append((np.asarray(since).copy(), np.asarray(missing).copy()))
+        assert (since is not None) == self.conditioned  # an unconditioned model gets the 4-argument call
+        since = np.ones(len(histories), int) if since is None else np.asarray(since).copy()
+        self.calls.append((since, None if missing is None else np.asarray(missing).copy()))
         state, sig = kalman_state.copy(), kalman_sigma.copy()
         if self.fixed is not None:
             state[:, :4] = self.fixed
