@@ -10,7 +10,8 @@ next-frame centre error (px) and mean IoU of the predicted box with the true box
 non-linear segments (TURN, SPEED = braking/accelerating, GAP = a miss in the window or at the
 target frame, i.e. coasting / just after an occlusion).
 
-Speed: MotionModel.predict (normalisation + one forward + back to pixels) for --tracks live tracks,
+Speed: MotionModel.predict (normalisation + one forward + back to pixels) for --tracks live tracks
+(about 20 % of them lost 2–29 frames, given with their lost age),
 one torch thread, median of repeated runs, per predictor × execution path; plus start-up (trace /
 export) time. Writes bench/out/motion_bench.json and prints Markdown tables.
 """
@@ -78,7 +79,7 @@ def quality(test_dirs, weights_dir, max_windows):
     return res
 
 
-def speed(weights_dir, n_tracks, reps=300):
+def speed(weights_dir, n_tracks, reps=300, predictors=("lstm", "mamba", "deform")):
     import torch
 
     from dmtrack.motion.learned import LearnedMotion
@@ -92,8 +93,9 @@ def speed(weights_dir, n_tracks, reps=300):
     hist[:, :, 3] = rng.uniform(20, 80, size=(n_tracks, 8))
     hist[:, :, 4:] = rng.normal(0, 2, size=(n_tracks, 8, 4))
     kal, sig, lengths = hist[:, -1].copy(), np.full((n_tracks, 8), 3.0), np.full(n_tracks, 8)
+    since = np.where(rng.random(n_tracks) < 0.2, rng.integers(2, 30, n_tracks), 1)  # ~20 % lost tracks, k = 2..29
     res = {}
-    for p in ("lstm", "mamba", "deform"):
+    for p in predictors:
         w = Path(weights_dir) / f"{p}.pt"
         net = load_weights(w, predictor=p)[0] if w.is_file() else MotionNet(MotionNetConfig(predictor=p)).eval()
         for backend in ("eager", "jit", "onnx"):
@@ -104,15 +106,17 @@ def speed(weights_dir, n_tracks, reps=300):
                     res[f"{p}+{fusion}/{backend}"] = {"error": str(exc)}
                     continue
                 for _ in range(20):
-                    m.predict(hist, lengths, kal, sig)
-                times = []
+                    m.predict(hist, lengths, kal, sig, since)
+                times, cpu = [], []
                 for _ in range(reps):
-                    t0 = time.perf_counter()
-                    m.predict(hist, lengths, kal, sig)
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    m.predict(hist, lengths, kal, sig, since)
+                    cpu.append(time.process_time() - c0)
                     times.append(time.perf_counter() - t0)
                 times = np.array(times) * 1e3
                 res[f"{p}+{fusion}/{backend}"] = {"median_ms": float(np.median(times)), "p10_ms": float(np.percentile(times, 10)),
-                                                   "p90_ms": float(np.percentile(times, 90)), "startup_s": m.startup_s}
+                                                   "p90_ms": float(np.percentile(times, 90)), "startup_s": m.startup_s,
+                                                   "cpu_median_ms": float(np.median(cpu) * 1e3)}
     return res
 
 
@@ -122,6 +126,7 @@ def main(argv=None) -> int:
                     help="sim trajectory folders (each a folder of recordings, or their parent)")
     ap.add_argument("--weights-dir", default=str(ROOT / "dmtrack/weights"))
     ap.add_argument("--tracks", type=int, default=50)
+    ap.add_argument("--predictors", default="lstm,mamba,deform", help="comma-separated (speed)")
     ap.add_argument("--max-windows", type=int, default=100000)
     ap.add_argument("--quality-only", action="store_true")
     ap.add_argument("--speed-only", action="store_true")
@@ -141,15 +146,16 @@ def main(argv=None) -> int:
         for name, m in q["models"].items():
             print(f"| {name} | " + " | ".join(f"{m[c]['centre_px']:.2f} / {m[c]['iou']:.3f}" if c in m else "-" for c in cols) + " |")
     if not args.quality_only:
-        res["speed"] = s = speed(args.weights_dir, args.tracks)
+        res["speed"] = s = speed(args.weights_dir, args.tracks, predictors=args.predictors.split(","))
         print(f"\n## Speed: MotionModel.predict for {args.tracks} tracks, 1 thread (ms: median [p10, p90]; start-up s)\n")
-        print("| model | path | ms/frame | start-up s |\n|---|---|---|---|")
+        print("| model | path | ms/frame (wall) | CPU ms (process_time, median) | start-up s |\n|---|---|---|---|---|")
         for k, v in s.items():
             name, backend = k.split("/")
             if "error" in v:
-                print(f"| {name} | {backend} | failed: {v['error'][:60]} | - |")
+                print(f"| {name} | {backend} | failed: {v['error'][:60]} | - | - |")
             else:
-                print(f"| {name} | {backend} | {v['median_ms']:.3f} [{v['p10_ms']:.3f}, {v['p90_ms']:.3f}] | {v['startup_s']:.2f} |")
+                print(f"| {name} | {backend} | {v['median_ms']:.3f} [{v['p10_ms']:.3f}, {v['p90_ms']:.3f}] | "
+                      f"{v['cpu_median_ms']:.3f} | {v['startup_s']:.2f} |")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=1))
     return 0
