@@ -33,12 +33,12 @@ VARIANTS: dict[str, dict] = {
     "deform": {"motion": "deform", "fusion": "gate"},
     "deform-lost": {"motion": "deform", "fusion": "gate", "model_max_since": 30},
     "deform-lost-sigma": {"motion": "deform", "fusion": "gate", "model_max_since": 30, "lost_gate": "sigma"},
-    "deform-none-lost": {"motion": "deform", "fusion": "none", "model_max_since": 30},
 }
 
 
 def parse_variant(spec: str) -> tuple[str, dict]:
-    """'name' from VARIANTS, or 'name:key=value;key=value' for an ad-hoc one."""
+    """'name' from VARIANTS, or 'name:key=value;key=value' (VARIANTS[name], if any, plus these
+    overrides); the label (and results folder) is the whole spec."""
     import yaml
 
     name, _, extra = spec.partition(":")
@@ -48,7 +48,7 @@ def parse_variant(spec: str) -> tuple[str, dict]:
     for kv in filter(None, extra.split(";")):
         k, _, v = kv.partition("=")
         over[k] = yaml.safe_load(v)
-    return name, over
+    return spec.replace(":", "+").replace(";", "+"), over
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -91,8 +91,12 @@ class TrackerConfig:
                         like any track; "sigma": also when the detection's centre lies within
                         lost_gate_chi2 of the predicted centre in the prediction's σ (the model's
                         σ, trained against the detection it gates; for a Kalman prediction σ² + R)
-                        and its height within a factor 2; such a pair scores max(IoU, exp(-d²/2))
-      lost_gate_chi2    d² bound of the σ gate (9.21: 99 % of a 2-D Gaussian)
+                        and its height within a factor 2; such a pair scores
+                        max(IoU, lost_gate_weight · exp(-d²/2))
+      lost_gate_chi2    d² bound of the σ gate (4: 86 % of a 2-D Gaussian; chosen on tune over
+                        9.21, which doubled identity switches: bench/RESULTS_coast.md)
+      lost_gate_weight  weight of the σ likelihood in a lost pair's score (0, chosen on tune: IoU
+                        alone; 0.5 let lost tracks take the tracked tracks' detections)
     Kalman noise (dmtrack.kalman):
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
@@ -122,7 +126,8 @@ class TrackerConfig:
     history_length: int = 8
     model_max_since: int = 1
     lost_gate: str = "iou"
-    lost_gate_chi2: float = 9.21
+    lost_gate_chi2: float = 4.0
+    lost_gate_weight: float = 0.0
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     kalman_noise: str = "height"
@@ -155,7 +160,7 @@ _CHOICES = {
     "lost_gate": ("iou", "sigma"),
 }
 _UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
-                  "match_iou_new", "duplicate_iou")
+                  "match_iou_new", "duplicate_iou", "lost_gate_weight")
 
 
 def _validate(cfg: TrackerConfig, source: str) -> None:

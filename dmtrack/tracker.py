@@ -275,8 +275,9 @@ class Tracker:
 
     def _lost_gate(self, predicted: np.ndarray, dets: Detections) -> np.ndarray:
         """lost_gate="sigma" (TrackerConfig): lost-track pairs allowed by the σ gate (N, M); their
-        score becomes max(IoU, exp(-d²/2)). d² = Σ_xy (c_det - c_pred)² / σ̄², σ̄ the prediction's σ
-        (the model's, trained against the detection) or, for a Kalman prediction, sqrt(σ² + σ_R²)."""
+        score becomes max(IoU, w exp(-d²/2)). d² = Σ_xy (c_det - c_pred)² / σ̄², σ̄ the prediction's σ
+        (the model's, trained against the detection) or, for a Kalman prediction, sqrt(σ² + σ_R²);
+        the score term is weighted by lost_gate_weight."""
         t = self._tracks
         ok = np.zeros(self._iou.shape, bool)
         lost = np.flatnonzero(t.state == TrackState.LOST)
@@ -291,7 +292,8 @@ class Tracker:
         d2 = (((z[None, :, :2] - predicted[lost, None, :2]) ** 2) / sig2[:, None, :]).sum(-1)  # (L, M)
         ratio = z[None, :, 3] / np.maximum(predicted[lost, None, 3], 1e-6)
         ok[lost] = (d2 <= self.config.lost_gate_chi2) & (ratio >= 0.5) & (ratio <= 2.0)
-        self._score[lost] = np.where(ok[lost], np.maximum(self._score[lost], np.exp(-0.5 * d2)), self._score[lost])
+        like = self.config.lost_gate_weight * np.exp(-0.5 * d2)
+        self._score[lost] = np.where(ok[lost], np.maximum(self._score[lost], like), self._score[lost])
         return ok
 
     def _match(self, track_idx, det_idx, min_iou, matched_det):
