@@ -27,6 +27,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from bench_motion import _pairwise_iou as _iou  # noqa: E402  row-wise IoU of [cx, cy, a, h] states
 
 BUCKETS = [(1, 1), (2, 2), (3, 3), (4, 5), (6, 10), (11, 20), (21, 30), (31, 60)]
 
@@ -46,18 +49,6 @@ def suite_tracks(folder: Path, split: str) -> dict[str, list[np.ndarray]]:
     if not out:
         raise SystemExit(f"bench_coast: no recordings with det.txt in {folder}; run bench/make_suite.py --split {split}")
     return out
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise IoU of (M, 4+) [cx, cy, a, h] states."""
-    from dmtrack.boxes import state_to_xyxy
-
-    A, B = state_to_xyxy(a[:, :4]), state_to_xyxy(b[:, :4])
-    w = np.clip(np.minimum(A[:, 2], B[:, 2]) - np.maximum(A[:, 0], B[:, 0]), 0, None)
-    h = np.clip(np.minimum(A[:, 3], B[:, 3]) - np.maximum(A[:, 1], B[:, 1]), 0, None)
-    inter = w * h
-    area = lambda X: (X[:, 2] - X[:, 0]) * (X[:, 3] - X[:, 1])  # noqa: E731
-    return inter / np.maximum(area(A) + area(B) - inter, 1e-9)
 
 
 def model_predictions(ws, weights: str, fusion: str) -> np.ndarray:
