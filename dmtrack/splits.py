@@ -12,8 +12,8 @@ A generated recording carries its seed in ``meta.json`` (``"generator": "compani
 without trusting its name. Seeds outside 0 – 2999 belong to no split: nothing may train on them
 and no table may report them. The other MOT15 sequences have no ground truth and are in no split.
 
-The shipped motion weights were trained on seeds 0 – 39 of every preset (bench/make_motion_data.sh),
-inside ``train``; their prediction check (bench/RESULTS_motion.md) uses seeds 1000 – 1009 (``tune``).
+The shipped motion weights are inside ``train``: ``deform.pt`` on seeds 100 – 117 (bench/make_coast_data.py),
+``mamba.pt`` / ``lstm.pt`` on seeds 0 – 39 of every preset (bench/make_motion_data.sh); their prediction check (bench/RESULTS_motion.md) uses seeds 1000 – 1009 (``tune``).
 
 This module is dependency-free so that ``dmtrack.train`` (which must not import ``companion``)
 and ``companion.sim`` / ``bench/`` share it.
