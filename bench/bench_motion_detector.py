@@ -46,9 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from companion.detectors import MotionConfig, MotionDetector, load_detector_config  # noqa: E402
 from companion.sources import FileSource  # noqa: E402
-from dmtrack import Tracker  # noqa: E402
 from dmtrack.boxes import iou_matrix  # noqa: E402
-from dmtrack.config import load_tracker_config  # noqa: E402
 from dmtrack.geometry.camera import load_camera_yaml  # noqa: E402
 from dmtrack.geometry.cmc import make_cmc_source  # noqa: E402
 from dmtrack.types import Detections  # noqa: E402
@@ -161,71 +159,64 @@ def run_detector(det, frames, Hs) -> tuple[list[Detections], np.ndarray]:
 
 
 def match_counts(rec: Recording, dets: list[tuple[np.ndarray, np.ndarray]], thr: float, min_speed: float,
-                 skip: int, border: float = 2.0) -> dict:
-    """Recall (moving / static gt rows) and precision at IoU >= thr; dets[k] = (xyxy, scores) of frame k+1."""
+                 skip: int, border: float = 2.0, min_size: float = 0.0, outcomes: list | None = None) -> dict:
+    """Recall (moving / static gt rows) and precision at IoU >= thr; dets[k] = (xyxy, scores) of frame k+1.
+    With min_size, a gt row counts as moving only when it also has sqrt(w h) >= min_size px; a
+    detection matched to any other gt row (static, or moving but smaller) is neither a true nor a
+    false positive. ``outcomes``, when given, receives (score, 1 true | 0 false | -1 neither) per
+    detection (for the score calibration)."""
     W, H = rec.width, rec.height
     inside = ((rec.gt_xyxy[:, 0] >= border) & (rec.gt_xyxy[:, 1] >= border)
               & (rec.gt_xyxy[:, 2] <= W - border) & (rec.gt_xyxy[:, 3] <= H - border))
-    moving = rec.gt_speed >= min_speed
+    moving = (rec.gt_speed >= min_speed) & (gt_size(rec) >= min_size)
     n = dict(mov=0, mov_hit=0, sta=0, sta_hit=0, tp=0, fp=0)
-    for k, (xyxy, _) in enumerate(dets):
+    for k, (xyxy, scores) in enumerate(dets):
         fr = k + 1
         if fr <= skip:
             continue
+        label = np.zeros(len(xyxy), int)
         g = np.flatnonzero(rec.gt_frame == fr)
         gi = inside[g]
         n["mov"] += int((moving[g] & gi).sum())
         n["sta"] += int((~moving[g] & gi).sum())
-        if len(xyxy) == 0:
-            continue
-        if len(g) == 0:
-            n["fp"] += len(xyxy)
-            continue
-        iou = iou_matrix(rec.gt_xyxy[g], xyxy)
-        r, c = linear_sum_assignment(-np.where(iou >= thr, iou, 0.0))
-        ok = iou[r, c] >= thr
-        r, c = r[ok], c[ok]
+        if len(xyxy) and len(g):
+            iou = iou_matrix(rec.gt_xyxy[g], xyxy)
+            r, c = linear_sum_assignment(-np.where(iou >= thr, iou, 0.0))
+            ok = iou[r, c] >= thr
+            r, c = r[ok], c[ok]
+        else:
+            r = c = np.zeros(0, int)
         mv = moving[g][r]
+        label[c] = np.where(mv, 1, -1)
+        if outcomes is not None:
+            outcomes.extend(zip(np.asarray(scores, float), label))
         n["mov_hit"] += int((mv & gi[r]).sum())
         n["sta_hit"] += int((~mv & gi[r]).sum())
         n["tp"] += int(mv.sum())
         n["fp"] += len(xyxy) - len(c)
     return {"recall_moving": n["mov_hit"] / max(n["mov"], 1), "recall_static": n["sta_hit"] / max(n["sta"], 1),
-            "precision": n["tp"] / max(n["tp"] + n["fp"], 1), "gt_moving": n["mov"], "gt_static": n["sta"],
+            "precision": n["tp"] / max(n["tp"] + n["fp"], 1), "_scored": n["tp"] + n["fp"], "gt_moving": n["mov"], "gt_static": n["sta"],
             "dets_per_frame": (n["tp"] + n["fp"]) / max(len(dets) - skip, 1)}
 
 
-def track_hota(rec: Recording, dets: list[tuple[np.ndarray, np.ndarray]], Hs, min_speed: float, tmp: Path,
-               tag: str) -> dict:
-    """HOTA of dmtrack.Tracker on dets (per frame), against all gt rows and the moving ones only."""
-    cfg_path = ROOT / "configs" / "tracker.yaml"
-    tracker = Tracker(load_tracker_config(cfg_path) if cfg_path.is_file() else None)
-    lines = []
-    for k, ((xyxy, scores), H) in enumerate(zip(dets, Hs)):
-        arr = np.column_stack([xyxy, scores, np.zeros(len(scores))]) if len(scores) else np.zeros((0, 6))
-        for t in tracker.update(Detections.from_array(arr), frame_time=float(rec.stamps[k]), camera_motion=H):
-            x1, y1, x2, y2 = t.xyxy
-            lines.append(f"{k + 1},{t.track_id},{x1:.2f},{y1:.2f},{x2 - x1:.2f},{y2 - y1:.2f},{t.score:.4f},-1,-1,-1")
-    res = tmp / f"{tag}.txt"
-    res.write_text("\n".join(lines) + "\n")
-    from dmtrack.eval import evaluate_mot
+def gt_size(rec: Recording) -> np.ndarray:
+    """(N,) sqrt(w h) of the gt boxes, px."""
+    wh = np.clip(rec.gt_xyxy[:, 2:] - rec.gt_xyxy[:, :2], 0, None)
+    return np.sqrt(wh[:, 0] * wh[:, 1])
 
-    gt_all = rec.folder / "gt" / "gt.txt"
-    gt_rows = gt_all.read_text().splitlines()
-    moving = rec.gt_speed >= min_speed
-    mov_gt = tmp / f"{tag}_moving_gt" / "gt" / "gt.txt"
-    mov_gt.parent.mkdir(parents=True, exist_ok=True)
-    out = []
-    for line, mv in zip(gt_rows, moving):
-        f = line.split(",")
-        if not mv:
-            f[7] = "7"          # static_person: a distractor, neither scored nor punished
-        out.append(",".join(f))
-    mov_gt.write_text("\n".join(out) + "\n")
-    h_all = evaluate_mot(gt_all, res).combined
-    h_mov = evaluate_mot(mov_gt, res).combined
-    return {"hota_all": float(h_all["HOTA"]), "hota_moving": float(h_mov["HOTA"]),
-            "idf1_moving": float(h_mov.get("IDF1", np.nan)), "mota_moving": float(h_mov.get("MOTA", np.nan))}
+
+def app_end_to_end(folder: Path, config: MotionConfig, out: Path) -> dict:
+    """``dmtrack-companion --video --frame-times --mav flight.tlog --camera --detector motion --cmc auto
+    --latency auto`` replaying the recording (sitl_tests/app_helpers.run_recording, no annotated video)
+    into ``out``; the run summary (its ``fps`` is frames / wall time of the whole app loop:
+    decoding, CMC, detector, tracker, outputs)."""
+    sys.path.insert(0, str(ROOT / "sitl_tests"))
+    from app_helpers import run_recording
+
+    from companion.detectors import DetectorConfig
+
+    return run_recording(folder, out, detector="motion", detector_config=DetectorConfig(motion=config),
+                         cmc="auto", latency="auto")
 
 
 def sim_dets(rec: Recording) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -237,29 +228,73 @@ def sim_dets(rec: Recording) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def evaluate(folder, config: MotionConfig, cmc: str = "telemetry", min_speed: float = 0.5, skip: int = 10,
-             hota: bool = True, tmp: Path | None = None, cache: dict | None = None) -> dict:
+             min_size: float = 16.0, outcomes: list | None = None) -> dict:
+    """Detector-level figures of one recording (module docstring); ``outcomes`` collects
+    (score, label) at IoU 0.5 against the moving rows >= min_size px."""
     rec = load_recording(folder)
-    key = (str(folder), cmc)
-    if cache is not None and key in cache:
-        Hs, frames = cache[key]
-    else:
-        Hs, frames = camera_motions(rec, cmc)
-        if cache is not None:
-            cache[key] = (Hs, frames)
+    Hs, frames = camera_motions(rec, cmc)
     det = MotionDetector(config)
     out, ms = run_detector(det, frames, Hs)
     dets = [(d.xyxy, d.scores) for d in out]
     r = {"recording": str(folder), "size": f"{rec.width}x{rec.height}", "frames": rec.frames, "cmc": cmc,
-         "ms_median": float(np.median(ms[skip:])), "ms_p90": float(np.percentile(ms[skip:], 90))}
+         "ms_median": float(np.median(ms[skip:])), "ms_p90": float(np.percentile(ms[skip:], 90)),
+         "blobs_per_frame": det.stats.candidates / max(det.stats.frames, 1)}
     for thr in (0.3, 0.5):
         r[f"iou{thr}"] = match_counts(rec, dets, thr, min_speed, skip)
-    r["sim_det_iou0.5"] = match_counts(rec, sim_dets(rec), 0.5, min_speed, skip)
-    if hota:
-        tmp = tmp or Path(tempfile.mkdtemp())
-        tag = Path(folder).name
-        r["tracker_motion"] = track_hota(rec, dets, Hs, min_speed, tmp, f"{tag}_motion")
-        r["tracker_simdet"] = track_hota(rec, sim_dets(rec), Hs, min_speed, tmp, f"{tag}_simdet")
+        r[f"iou{thr}_min{min_size:g}"] = match_counts(rec, dets, thr, min_speed, skip, min_size=min_size,
+                                                      outcomes=outcomes if thr == 0.5 else None)
+    r["sim_det_iou0.5"] = match_counts(rec, sim_dets(rec), 0.5, min_speed, skip, min_size=min_size)
     return r
+
+
+def calibration(outcomes: list, bins: int = 8) -> tuple[list[float], list[float]]:
+    """(knots, precision): precision (true / (true + false), 'neither' left out) in ``bins``
+    equal-count bins of the raw score, made non-decreasing (pool adjacent violators); the knots
+    are the bins' mean scores (MotionConfig.score_knots / score_precision)."""
+    a = np.array([(s, l) for s, l in outcomes if l >= 0], float)
+    if len(a) < bins:
+        return [], []
+    a = a[np.argsort(a[:, 0])]
+    parts = np.array_split(a, bins)
+    x = [float(p[:, 0].mean()) for p in parts]
+    y = [float(p[:, 1].mean()) for p in parts]
+    w = [len(p) for p in parts]
+    blocks = [[x[i], y[i], w[i], 1] for i in range(bins)]   # pool adjacent violators on y
+    i = 0
+    while i < len(blocks) - 1:
+        if blocks[i][1] > blocks[i + 1][1]:
+            b0, b1 = blocks[i], blocks.pop(i + 1)
+            tot = b0[2] + b1[2]
+            blocks[i] = [(b0[0] * b0[2] + b1[0] * b1[2]) / tot, (b0[1] * b0[2] + b1[1] * b1[2]) / tot, tot, 0]
+            i = max(i - 1, 0)
+        else:
+            i += 1
+    return [round(b[0], 4) for b in blocks], [round(b[1], 4) for b in blocks]
+
+
+def end_to_end(folders: list[Path], config: MotionConfig, tmp: Path) -> dict:
+    """The app end to end on every recording: per-recording MOTA / HOTA / IDF1 (TrackEval,
+    dmtrack.eval, against all gt rows) and fps, and the combined scores over all recordings."""
+    from dmtrack.eval import evaluate_mot
+
+    gt_root, res_root = tmp / "gt", tmp / "res"
+    gt_root.mkdir(parents=True, exist_ok=True)
+    res_root.mkdir(parents=True, exist_ok=True)
+    per = {}
+    for folder in folders:
+        name = Path(folder).name
+        run = tmp / "runs" / name
+        s = app_end_to_end(Path(folder), config, run)
+        (gt_root / name).symlink_to(Path(folder).resolve())
+        (res_root / f"{name}.txt").write_bytes((run / "tracks.txt").read_bytes())
+        per[name] = {"fps": s["fps"], "frames": s["frames"], "tracks_created": s["tracks_created"],
+                     "detections": s["detections"], "cmc_sources": s["cmc_sources"]}
+        print(f"  {name}: app {s['frames']} frames at {s['fps']:.1f} fps, {s['tracks_created']} tracks",
+              file=sys.stderr, flush=True)
+    ev = evaluate_mot(gt_root, res_root)
+    for name, sc in ev.sequences.items():
+        per[name].update({k: float(sc[k]) for k in ("HOTA", "MOTA", "IDF1")})
+    return {"per_recording": per, "combined": {k: float(ev.combined[k]) for k in ("HOTA", "MOTA", "IDF1")}}
 
 
 def _override(cfg: MotionConfig, sets: list[str]) -> MotionConfig:
@@ -270,39 +305,77 @@ def _override(cfg: MotionConfig, sets: list[str]) -> MotionConfig:
     ch = {}
     for s in sets:
         k, v = s.split("=", 1)
-        ch[k.removeprefix("motion.")] = yaml.safe_load(v)
+        v = yaml.safe_load(v)
+        ch[k.removeprefix("motion.")] = tuple(v) if isinstance(v, list) else v
     return dataclasses.replace(cfg, **ch)
+
+
+def _check_split(folders: list[str], split: str) -> None:
+    from dmtrack.splits import SPLITS
+
+    lo, hi = SPLITS[split]
+    for f in folders:
+        seed = int(json.loads((Path(f) / "meta.json").read_text())["seed"])
+        if not lo <= seed <= hi:
+            raise SystemExit(f"{f}: seed {seed} is not in the {split} split ({lo}-{hi})")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("recordings", nargs="*", default=DEFAULT_RECORDINGS)
+    ap.add_argument("--split", choices=("tune", "test"), help="require every recording's seed in this split")
     ap.add_argument("--cmc", choices=("telemetry", "image"), default="telemetry")
     ap.add_argument("--config", default=str(ROOT / "configs" / "detector.yaml"),
                     help="detector.yaml ('' = built-in defaults)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a motion field")
     ap.add_argument("--min-speed", type=float, default=0.5, help="m/s on the ground for a gt row to count as moving")
+    ap.add_argument("--min-size", type=float, default=16.0, help="sqrt(w h) px of the moving rows for P / R")
     ap.add_argument("--skip", type=int, default=10, help="leading frames left out of the statistics")
-    ap.add_argument("--no-hota", action="store_true")
+    ap.add_argument("--e2e", action="store_true", help="also run the app end to end (MOTA / HOTA / fps)")
+    ap.add_argument("--calibrate", action="store_true",
+                    help="print score_knots / score_precision fitted on these recordings (use tune seeds)")
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    if args.split:
+        _check_split(args.recordings, args.split)
     cfg = load_detector_config(args.config).motion if args.config else MotionConfig()
     cfg = _override(cfg, args.set)
+    if args.calibrate:   # calibrate the raw blob score: the calibration in force is switched off
+        import dataclasses
+        cfg = dataclasses.replace(cfg, score_knots=(), score_precision=(), min_confirmed_score=0.0)
     results = {"config": cfg.__dict__, "cv2_threads": cv2.getNumThreads(), "recordings": []}
-    hdr = (f"{'recording':<28} {'size':>9} {'R@.3 mov':>8} {'R@.3 sta':>8} {'P@.3':>5} {'R@.5 mov':>8} {'P@.5':>5} "
-           f"{'det/f':>5} {'ms med':>6} {'ms p90':>6} {'HOTA mov':>8} {'(simdet)':>8} {'HOTA all':>8} {'(simdet)':>8}")
-    print(hdr)
+    ms = f"min{args.min_size:g}"
+    print(f"{'recording':<26} {'R@.5 mov>=' + format(args.min_size, 'g'):>11} {'P@.5':>5} {'R@.3':>5} {'P@.3':>5} "
+          f"{'R@.5 all-mov':>12} {'blobs/f':>7} {'det/f':>5} {'ms med':>6} {'simdet R@.5':>11}")
+    outcomes: list = []
+    tot = {"hit": 0.0, "n": 0, "tp": 0.0, "dt": 0.0}
     for folder in args.recordings:
-        r = evaluate(folder, cfg, args.cmc, args.min_speed, args.skip, hota=not args.no_hota)
+        r = evaluate(folder, cfg, args.cmc, args.min_speed, args.skip, args.min_size, outcomes)
         results["recordings"].append(r)
-        a, b = r["iou0.3"], r["iou0.5"]
-        tm, ts = r.get("tracker_motion", {}), r.get("tracker_simdet", {})
-        print(f"{Path(folder).name:<28} {r['size']:>9} {a['recall_moving']:8.3f} {a['recall_static']:8.3f} "
-              f"{a['precision']:5.2f} {b['recall_moving']:8.3f} {b['precision']:5.2f} {a['dets_per_frame']:5.1f} "
-              f"{r['ms_median']:6.2f} {r['ms_p90']:6.2f} {tm.get('hota_moving', np.nan):8.3f} "
-              f"{ts.get('hota_moving', np.nan):8.3f} {tm.get('hota_all', np.nan):8.3f} {ts.get('hota_all', np.nan):8.3f}",
-              flush=True)
+        a, b, c = r[f"iou0.5_{ms}"], r[f"iou0.3_{ms}"], r["iou0.5"]
+        tot["hit"] += a["recall_moving"] * a["gt_moving"]
+        tot["n"] += a["gt_moving"]
+        tot["tp"] += a["precision"] * a["_scored"]
+        tot["dt"] += a["_scored"]
+        print(f"{Path(folder).name:<26} {a['recall_moving']:11.3f} {a['precision']:5.2f} {b['recall_moving']:5.3f} "
+              f"{b['precision']:5.2f} {c['recall_moving']:12.3f} {r['blobs_per_frame']:7.1f} {a['dets_per_frame']:5.1f} "
+              f"{r['ms_median']:6.2f} {r['sim_det_iou0.5']['recall_moving']:11.3f}", flush=True)
+    results["pooled"] = {"recall": tot["hit"] / max(tot["n"], 1), "precision": tot["tp"] / max(tot["dt"], 1)}
+    print(f"{'pooled':<26} {results['pooled']['recall']:11.3f} {results['pooled']['precision']:5.2f}")
+    if args.calibrate:
+        k, p = calibration(outcomes)
+        results["calibration"] = {"score_knots": k, "score_precision": p}
+        print(f"  score_knots: {k}\n  score_precision: {p}")
+    if args.e2e:
+        with tempfile.TemporaryDirectory() as tmp:
+            e = end_to_end([Path(f) for f in args.recordings], cfg, Path(tmp))
+        results["end_to_end"] = e
+        print(f"{'app end to end':<26} {'MOTA':>6} {'HOTA':>6} {'IDF1':>6} {'fps':>6} {'tracks':>6}")
+        for name, v in e["per_recording"].items():
+            print(f"{name:<26} {v['MOTA']:6.1f} {v['HOTA']:6.1f} {v['IDF1']:6.1f} {v['fps']:6.1f} {v['tracks_created']:6d}")
+        c = e["combined"]
+        print(f"{'combined':<26} {c['MOTA']:6.1f} {c['HOTA']:6.1f} {c['IDF1']:6.1f}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=float))
     return 0

@@ -31,6 +31,17 @@ motion:                # weight-free, camera-motion-compensated frame difference
   min_score: 0.05
   max_detections: 200
   class_id: 0
+  median_samples: 0    # odd m > 0: background = median of the last m samples (every median_step frames), warped; 0 = off
+  median_step: 6
+  confirm_hits: 1      # report a blob only when its short track was seen in >= confirm_hits of confirm_window frames (1 = off)
+  confirm_window: 5
+  min_travel_px: 0.0   # ... and moved >= this many px/frame on average (camera motion removed): parallax stays in place
+  match_iou: 0.2       # IoU to continue a short track
+  velocity_gain: 0.5   # short-track velocity update gain
+  max_misses: 2        # short track dropped after this many missed frames in a row
+  score_knots: []      # reported score = precision at the raw score (piecewise linear; fitted on tune seeds
+  score_precision: []  # with bench/bench_motion_detector.py --calibrate); empty = raw score
+  min_confirmed_score: 0.0  # confirmed blobs scoring below this (calibrated) are not reported
 
 onnx:                  # ONNX export run with onnxruntime: YOLOX, YOLOv5, YOLOv8/YOLO11, or with built-in NMS
   layout: auto         # auto (the model's metadata: Ultralytics -> yolov8 / nms6, YOLOv5 -> yolov5; else yolox) |

@@ -82,6 +82,26 @@ class MotionConfig:
     min_score       blobs scoring below are dropped
     max_detections  keep the best this many per frame
     class_id        class reported for every detection
+    median_samples  m > 0 (odd): the background is the per-pixel median of the last m samples
+                    (one every median_step frames), each warped into the current frame and
+                    re-aligned with it (refine_iters) — an object that moved off a pixel in most
+                    samples is not in it, so there are no trails of half-learnt movers; replaces
+                    the running background (background_rate). 0 = off
+    median_step     frames between two median samples
+    confirm_hits    temporal persistence (companion.detectors.persistence): a blob is reported only
+                    when its short internal track was seen in >= confirm_hits of its last
+                    confirm_window frames (1 = off: every blob is reported)
+    confirm_window  see confirm_hits
+    min_travel_px   ... and its centre, carried by the camera motion, moved >= this many px per
+                    frame on average since it was first seen (full resolution): residual motion
+                    the camera motion explains (parallax, misregistration) stays in place
+    match_iou       IoU of a blob with a short track's predicted box to continue it
+    velocity_gain   β of the short track's velocity update v ← (1 - β) v + β step
+    max_misses      a short track is dropped after this many frames in a row without a blob
+    score_knots     the reported score is the precision measured at the blob's raw score:
+    score_precision piecewise linear through (score_knots[i], score_precision[i]), fitted on tune
+                    recordings (bench/bench_motion_detector.py --calibrate); empty = the raw score
+    min_confirmed_score  confirmed blobs scoring (calibrated) below this are not reported
     """
 
     scale: float = _f(0.5, 0.05, 1.0)
@@ -107,9 +127,31 @@ class MotionConfig:
     min_score: float = _f(0.05, 0.0, 1.0)
     max_detections: int = _f(200, 1, None)
     class_id: int = _f(0, 0, None)
+    median_samples: int = _f(0, 0, 15)
+    median_step: int = _f(6, 1, 60)
+    confirm_hits: int = _f(1, 1, 30)
+    confirm_window: int = _f(5, 1, 30)
+    min_travel_px: float = _f(0.0, 0.0, None)
+    match_iou: float = _f(0.2, 0.0, 1.0)
+    velocity_gain: float = _f(0.5, 0.0, 1.0)
+    max_misses: int = _f(2, 0, 30)
+    score_knots: tuple = _f(())
+    score_precision: tuple = _f(())
+    min_confirmed_score: float = _f(0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         _validate_instance(self, "MotionConfig", "motion")
+        for name in ("score_knots", "score_precision"):      # YAML lists → tuples (hashable, comparable)
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        if self.median_samples and self.median_samples % 2 == 0:
+            raise ConfigError(f"motion.median_samples must be 0 (off) or odd, got {self.median_samples!r}")
+        num = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (*self.score_knots, *self.score_precision))
+        if (not num or len(self.score_knots) != len(self.score_precision)
+                or list(self.score_knots) != sorted(self.score_knots)
+                or not all(0 <= v <= 1 for v in self.score_precision)):
+            raise ConfigError("motion.score_knots / motion.score_precision: numbers, equal lengths, knots increasing, "
+                              f"precisions in [0, 1]; got "
+                              f"{self.score_knots!r} / {self.score_precision!r}")
 
 
 #: ONNX output layouts (companion.detectors.onnx documents each)

@@ -42,6 +42,7 @@ import numpy as np
 
 from companion.detectors.base import Detector, FrameLike, register_detector
 from companion.detectors.config import DetectorConfig, MotionConfig
+from companion.detectors.persistence import Persistence
 from companion.sources.base import Frame
 from dmtrack.geometry.camera import CameraModel
 from dmtrack.types import Detections
@@ -67,6 +68,7 @@ class MotionStats:
     bad_frames (not a uint8 image); bad_motion (camera_motion not a finite invertible 3x3)."""
 
     frames: int = 0
+    candidates: int = 0
     resets: int = 0
     bad_frames: int = 0
     bad_motion: int = 0
@@ -107,7 +109,13 @@ class MotionDetector(Detector):
         # the image at half the work scale (made when first needed by the refinement)]
         self._ring: deque = deque(maxlen=self._history_len())
         self._bg = None           # (hs, ws) float32 background warped into the current frame
+        # median background: every median_step-th frame [image, None, homography to now]
+        self._samples: deque = deque(maxlen=max(self.config.median_samples, 1))
+        self._since_sample = 0
         self._cur_lo = None
+        c = self.config
+        self._persist = (Persistence(c.confirm_hits, c.confirm_window, c.min_travel_px, c.match_iou,
+                                     c.velocity_gain, c.max_misses) if c.confirm_hits > 1 else None)
 
     def _history_len(self) -> int:
         return self.config.gap * (2 if self.config.frames == 3 else 1)
@@ -231,6 +239,30 @@ class MotionDetector(Detector):
 
     def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None) -> Detections:
         """Moving blobs in this frame (see the module docstring); xyxy in full-resolution pixels."""
+        self._H_full = None
+        blobs = self._detect_blobs(frame, camera_motion)
+        if self._persist is None:
+            return blobs
+        conf = self._persist.update(blobs.xyxy, self._H_full)
+        self.stats.candidates += len(blobs)
+        if conf.index.size == 0:
+            return Detections.empty()
+        i = conf.index
+        score = self._calibrated(blobs.scores[i])
+        order = np.argsort(-score, kind="stable")
+        keep = order[score[order] >= self.config.min_confirmed_score]
+        return Detections(blobs.xyxy[i][keep], score[keep], blobs.classes[i][keep])
+
+    def _calibrated(self, raw: np.ndarray) -> np.ndarray:
+        """Precision at the blob's raw score (piecewise linear through score_knots → score_precision)."""
+        c = self.config
+        if not c.score_knots:
+            return raw
+        return np.interp(raw, c.score_knots, c.score_precision)
+
+    def _detect_blobs(self, frame: FrameLike, camera_motion: np.ndarray | None) -> Detections:
+        """Steps 1-8: the blobs of this frame; sets self._H_full (the refined camera motion,
+        full-resolution pixels, None = identity or unknown)."""
         self.stats.frames += 1
         self._cur_lo = None
         gray = self._gray(frame)
@@ -262,7 +294,8 @@ class MotionDetector(Detector):
                 ref_lo = last[3] = last[3] if last[3] is not None else cv2.pyrDown(last[0])
             Hs = self._refine_lo(cur, ref_lo, Hs)
         if Hs is not None:
-            for e in self._ring:          # chain: H_{i→t} = H_{t-1→t} H_{i→t-1}
+            self._H_full = self._Sinv @ Hs @ self._S
+            for e in (*self._ring, *self._samples):   # chain: H_{i→t} = H_{t-1→t} H_{i→t-1}
                 e[2] = Hs if e[2] is None else Hs @ e[2]
         if self.config.background_rate > 0:
             self._update_background_warp(cur, Hs)
@@ -287,6 +320,12 @@ class MotionDetector(Detector):
         if moved and self._erode_k is not None:
             mask = cv2.erode(mask, self._erode_k)  # margin along the warped-in edges
         diff = cv2.bitwise_and(diff, mask)
+        if self.config.median_samples:
+            med = self._median_background(cur)
+            if med is None:
+                return Detections.empty()
+            _, mov = cv2.threshold(diff, self._threshold(diff, mask), 255, cv2.THRESH_BINARY)
+            return self._blobs(cv2.bitwise_and(cv2.absdiff(cur, med), mask), mask, gate=mov)[0]
         if self._bg is None or self.config.background_rate <= 0:
             return self._blobs(diff, mask)
         # background difference (whole silhouettes), kept where the frame difference shows motion
@@ -311,6 +350,34 @@ class MotionDetector(Detector):
                                  cv2.compare(self._age, self.config.protect_frames, cv2.CMP_GT))
         cv2.accumulateWeighted(cur, self._bg, self.config.background_rate, mask=upd)
         return det
+
+    def _median_background(self, cur: np.ndarray) -> np.ndarray | None:
+        """Per-pixel median of the stored samples warped into this frame (pixels a sample does not
+        cover take the current frame's value, so where most samples miss, nothing is detected);
+        None until median_samples samples are stored. Then stores this frame every median_step."""
+        c = self.config
+        med = None
+        if len(self._samples) == c.median_samples:
+            layers = []
+            for e in self._samples:
+                img, _, H = e
+                if c.refine_iters > 0:
+                    # re-align each sample with this frame: the chained homographies drift
+                    # (and the correction is kept, so the chain stays aligned)
+                    e[2] = H = self._refine_lo(cur, cv2.pyrDown(img), H)
+                if H is None:
+                    layers.append(img)
+                    continue
+                out = cur.copy()
+                cv2.warpPerspective(img, H, (self._ws, self._hs), out, flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_TRANSPARENT)
+                layers.append(out)
+            med = _median(layers)
+        self._since_sample += 1
+        if not self._samples or self._since_sample >= c.median_step:
+            self._samples.append([cur, None, None])
+            self._since_sample = 0
+        return med
 
     def _update_background_warp(self, cur: np.ndarray, Hs) -> None:
         """Warp the background into this frame (refined like the references); pixels new to the
@@ -432,6 +499,16 @@ class MotionDetector(Detector):
         lut = np.zeros(n, np.uint8)
         lut[idx + 1] = 255
         return det, lut[labels]
+
+
+def _median(layers: list[np.ndarray]) -> np.ndarray:
+    """Per-pixel median of an odd number of equal uint8 images (odd-even transposition sort)."""
+    a = list(layers)
+    n = len(a)
+    for p in range(n):
+        for i in range(p % 2, n - 1, 2):
+            a[i], a[i + 1] = cv2.min(a[i], a[i + 1]), cv2.max(a[i], a[i + 1])
+    return a[n // 2]
 
 
 def _factory(arg: str | None, config: DetectorConfig, camera: CameraModel | None) -> MotionDetector:
