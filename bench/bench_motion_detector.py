@@ -119,25 +119,25 @@ def load_recording(folder: str | Path) -> Recording:
                      gt[:, 1].astype(int), xyxy, speed, det[:, 0].astype(int), det_xyxy)
 
 
-def make_cmc(rec: Recording, kind: str):
-    cam = load_camera_yaml(rec.folder / "camera.yaml")
-    if kind == "image":
-        return make_cmc_source("image", camera=cam)
+def telemetry_store(rec: Recording):
     from mav.logs import load_tlog_store
     from mav.telemetry import TelemetryConfig
 
     g = rec.meta.get("gimbal") and rec.meta["ids"]["gimbal"]
-    store = load_tlog_store(rec.folder / "flight.tlog", TelemetryConfig(gimbal=tuple(g)) if g else TelemetryConfig())
-    return make_cmc_source("telemetry", pose_provider=store.pose_at, camera=cam,
-                           latency_s=rec.meta["capture_delay_s"])
+    return load_tlog_store(rec.folder / "flight.tlog", TelemetryConfig(gimbal=tuple(g)) if g else TelemetryConfig())
 
 
-def camera_motions(rec: Recording, kind: str) -> tuple[list[np.ndarray | None], list]:
-    """(H per frame (frame 1 first), gray frames (H, W) uint8). The detector is timed on the gray
-    frame (a Frame's gray is computed once per frame and shared with the image CMC)."""
+def camera_motions(rec: Recording, kind: str) -> tuple[list[np.ndarray | None], list, list]:
+    """(H per frame (frame 1 first), gray frames (H, W) uint8, pose per frame at the true exposure
+    time (for the size limits)). The detector is timed on the gray frame (a Frame's gray is
+    computed once per frame and shared with the image CMC)."""
     src = FileSource(rec.folder / "video.mp4", frame_times=rec.folder / "frames.csv")
-    cmc = make_cmc(rec, kind)
-    Hs, frames = [], []
+    cam = load_camera_yaml(rec.folder / "camera.yaml")
+    store = telemetry_store(rec)
+    delay = rec.meta["capture_delay_s"]
+    cmc = (make_cmc_source("image", camera=cam) if kind == "image" else
+           make_cmc_source("telemetry", pose_provider=store.pose_at, camera=cam, latency_s=delay))
+    Hs, frames, poses = [], [], []
     while True:
         fr = src.read()
         if fr is None:
@@ -145,14 +145,15 @@ def camera_motions(rec: Recording, kind: str) -> tuple[list[np.ndarray | None], 
         H, _ = cmc.motion_for_frame(fr.index, fr.time, fr.gray)
         Hs.append(H)
         frames.append(fr.gray)
-    return Hs, frames
+        poses.append(store.pose_at(fr.time - delay))
+    return Hs, frames, poses
 
 
-def run_detector(det, frames, Hs) -> tuple[list[Detections], np.ndarray]:
+def run_detector(det, frames, Hs, poses=None) -> tuple[list[Detections], np.ndarray]:
     out, ms = [], []
-    for fr, H in zip(frames, Hs):
+    for k, (fr, H) in enumerate(zip(frames, Hs)):
         t0 = time.perf_counter()
-        d = det.detect(fr, camera_motion=H)
+        d = det.detect(fr, camera_motion=H, pose=None if poses is None else poses[k])
         ms.append((time.perf_counter() - t0) * 1e3)
         out.append(d)
     return out, np.array(ms)
@@ -232,9 +233,9 @@ def evaluate(folder, config: MotionConfig, cmc: str = "telemetry", min_speed: fl
     """Detector-level figures of one recording (module docstring); ``outcomes`` collects
     (score, label) at IoU 0.5 against the moving rows >= min_size px."""
     rec = load_recording(folder)
-    Hs, frames = camera_motions(rec, cmc)
-    det = MotionDetector(config)
-    out, ms = run_detector(det, frames, Hs)
+    Hs, frames, poses = camera_motions(rec, cmc)
+    det = MotionDetector(config, camera=load_camera_yaml(rec.folder / "camera.yaml"))
+    out, ms = run_detector(det, frames, Hs, poses)
     dets = [(d.xyxy, d.scores) for d in out]
     r = {"recording": str(folder), "size": f"{rec.width}x{rec.height}", "frames": rec.frames, "cmc": cmc,
          "ms_median": float(np.median(ms[skip:])), "ms_p90": float(np.percentile(ms[skip:], 90)),

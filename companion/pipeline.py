@@ -143,7 +143,8 @@ class FramePipeline:
                 H, source = self.cmc.motion_for_frame(index, t, gray)
             t1 = time.perf_counter()
             if detections is None:
-                detections = self.detector.detect(frame, camera_motion=H)
+                extra = {"pose": pose} if getattr(self.detector, "uses_pose", False) else {}
+                detections = self.detector.detect(frame, camera_motion=H, **extra)
                 in_image = getattr(self.detector, "pixels", "image") == "image"
             else:
                 in_image = True

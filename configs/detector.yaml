@@ -39,6 +39,9 @@ motion:                # weight-free, camera-motion-compensated frame difference
   match_iou: 0.2       # IoU to continue a short track
   velocity_gain: 0.5   # short-track velocity update gain
   max_misses: 2        # short track dropped after this many missed frames in a row
+  size_frames: 1       # reported box: the median size of the short track's last blobs (1 = the blob's own)
+  min_width_m: 0.0     # size limits (with a pose): the box's bottom edge on the ground must be
+  max_width_m: 1000.0  # between these widths in metres
   score_knots: []      # reported score = precision at the raw score (piecewise linear; fitted on tune seeds
   score_precision: []  # with bench/bench_motion_detector.py --calibrate); empty = raw score
   min_confirmed_score: 0.0  # confirmed blobs scoring below this (calibrated) are not reported

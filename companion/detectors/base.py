@@ -158,10 +158,14 @@ class SafeDetector(Detector):
     def class_names(self) -> dict[int, str]:  # type: ignore[override]
         return self.detector.class_names
 
-    def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None) -> Detections:
+    @property
+    def uses_pose(self) -> bool:
+        return bool(getattr(self.detector, "uses_pose", False))
+
+    def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None, **kw) -> Detections:
         self.frames += 1
         try:
-            out = self.detector.detect(frame, camera_motion)
+            out = self.detector.detect(frame, camera_motion, **kw)
             if not isinstance(out, Detections):
                 raise TypeError(f"{type(self.detector).__name__}.detect returned {type(out).__name__}, not Detections")
             return out

@@ -98,6 +98,12 @@ class MotionConfig:
     match_iou       IoU of a blob with a short track's predicted box to continue it
     velocity_gain   β of the short track's velocity update v ← (1 - β) v + β step
     max_misses      a short track is dropped after this many frames in a row without a blob
+    size_frames     a confirmed blob is reported centred where it is, with the median width and
+                    height of its short track's last size_frames blobs (1 = the blob's own box)
+    min_width_m     size limits from the camera geometry (with a pose and a camera model): the
+    max_width_m     bottom edge of a blob's box, back-projected to the flat ground height_agl below
+                    the camera, must be this wide (metres; a pedestrian ~0.5, a bus ~12 seen
+                    side-on, ~3 end-on); blobs outside are not objects (speckle, bad warps)
     score_knots     the reported score is the precision measured at the blob's raw score:
     score_precision piecewise linear through (score_knots[i], score_precision[i]), fitted on tune
                     recordings (bench/bench_motion_detector.py --calibrate); empty = the raw score
@@ -135,6 +141,9 @@ class MotionConfig:
     match_iou: float = _f(0.2, 0.0, 1.0)
     velocity_gain: float = _f(0.5, 0.0, 1.0)
     max_misses: int = _f(2, 0, 30)
+    size_frames: int = _f(1, 1, 30)
+    min_width_m: float = _f(0.0, 0.0, None)
+    max_width_m: float = _f(1000.0, 0.0, None)
     score_knots: tuple = _f(())
     score_precision: tuple = _f(())
     min_confirmed_score: float = _f(0.0, 0.0, 1.0)

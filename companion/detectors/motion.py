@@ -44,7 +44,7 @@ from companion.detectors.base import Detector, FrameLike, register_detector
 from companion.detectors.config import DetectorConfig, MotionConfig
 from companion.detectors.persistence import Persistence
 from companion.sources.base import Frame
-from dmtrack.geometry.camera import CameraModel
+from dmtrack.geometry.camera import CameraModel, intersect_ground
 from dmtrack.types import Detections
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,7 @@ class MotionStats:
 
     frames: int = 0
     candidates: int = 0
+    size_rejected: int = 0
     resets: int = 0
     bad_frames: int = 0
     bad_motion: int = 0
@@ -85,10 +86,12 @@ class MotionDetector(Detector):
     """
 
     name = "motion"
+    uses_pose = True      # the pipeline passes the frame's pose (size limits from the geometry)
 
     def __init__(self, config: MotionConfig | None = None, camera: CameraModel | None = None) -> None:
         self.config = config or MotionConfig()
         self.camera = camera if camera is not None and camera.has_distortion else None
+        self._geom_camera = camera        # intrinsics and mount for the size limits (any camera)
         self.pixels = "undistorted" if self.camera is not None else "image"
         self.class_names = {self.config.class_id: "moving"}
         self.stats = MotionStats()
@@ -115,7 +118,7 @@ class MotionDetector(Detector):
         self._cur_lo = None
         c = self.config
         self._persist = (Persistence(c.confirm_hits, c.confirm_window, c.min_travel_px, c.match_iou,
-                                     c.velocity_gain, c.max_misses) if c.confirm_hits > 1 else None)
+                                     c.velocity_gain, c.max_misses, c.size_frames) if c.confirm_hits > 1 else None)
 
     def _history_len(self) -> int:
         return self.config.gap * (2 if self.config.frames == 3 else 1)
@@ -237,10 +240,15 @@ class MotionDetector(Detector):
         lo = cv2.erode(ref, self._tol_k)
         return cv2.max(cv2.subtract(cur, hi), cv2.subtract(lo, cur))
 
-    def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None) -> Detections:
-        """Moving blobs in this frame (see the module docstring); xyxy in full-resolution pixels."""
+    def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None, pose=None) -> Detections:
+        """Moving blobs in this frame (see the module docstring); xyxy in full-resolution pixels.
+        ``pose`` (a CameraPose at the exposure, with height_agl; optional) enables the size limits."""
         self._H_full = None
         blobs = self._detect_blobs(frame, camera_motion)
+        if len(blobs) and pose is not None and self._geom_camera is not None:
+            ok = self._plausible_size(blobs.xyxy, pose)
+            self.stats.size_rejected += int((~ok).sum())
+            blobs = blobs.subset(ok) if not ok.all() else blobs
         if self._persist is None:
             return blobs
         conf = self._persist.update(blobs.xyxy, self._H_full)
@@ -251,7 +259,25 @@ class MotionDetector(Detector):
         score = self._calibrated(blobs.scores[i])
         order = np.argsort(-score, kind="stable")
         keep = order[score[order] >= self.config.min_confirmed_score]
-        return Detections(blobs.xyxy[i][keep], score[keep], blobs.classes[i][keep])
+        return Detections(conf.boxes[keep], score[keep], blobs.classes[i][keep])
+
+    def _plausible_size(self, xyxy: np.ndarray, pose) -> np.ndarray:
+        """(M,) bool: the box's bottom edge, back-projected to the flat ground (height_agl below
+        the camera), is between min_width_m and max_width_m wide; True where the geometry is
+        unknown (no height, ray above the horizon)."""
+        c = self.config
+        h_agl = getattr(pose, "height_agl", None)
+        if not h_agl or h_agl <= 0:
+            return np.ones(len(xyxy), bool)
+        cam = self._geom_camera
+        w, h = self._shape[1], self._shape[0]
+        K = np.diag([w / cam.width, h / cam.height, 1.0]) @ cam.K
+        R = pose.camera_rotation(cam)
+        px = np.concatenate([xyxy[:, [0, 3]], xyxy[:, [2, 3]]])              # (2M, 2) bottom corners
+        g = intersect_ground(K, px, np.zeros(3), R, ground_down=float(h_agl))  # (2M, 3)
+        m = len(xyxy)
+        width_m = np.linalg.norm(g[:m, :2] - g[m:, :2], axis=1)
+        return ~np.isfinite(width_m) | ((width_m >= c.min_width_m) & (width_m <= c.max_width_m))
 
     def _calibrated(self, raw: np.ndarray) -> np.ndarray:
         """Precision at the blob's raw score (piecewise linear through score_knots → score_precision)."""

@@ -19,7 +19,9 @@ identity) and the blobs D_t (M, 4) xyxy:
    blob's box; a hit is recorded; unmatched candidates record a miss and are dropped after
    ``max_misses`` in a row; unmatched blobs start candidates;
 4. report the blobs of the candidates that are confirmed (above) this frame, with the candidate's
-   hit count and mean travel (px/frame) for the score.
+   hit count and mean travel (px/frame); the reported box is centred on the blob with the
+   median width and height of the candidate's last ``size_frames`` blobs (a blob that is one
+   frame a fragment and the next merged with a neighbour keeps a steady size).
 
 State is owned here (the detector holds one ``Persistence``); ``reset`` drops every candidate.
 """
@@ -41,15 +43,18 @@ class _Candidate:
     birth: np.ndarray         # (2,) centre at the first sighting, carried into the current frame
     v: np.ndarray = field(default_factory=lambda: np.zeros(2))   # (2,) px/frame
     hits: list = field(default_factory=list)                    # 1/0 per frame since birth (last n kept)
+    sizes: list = field(default_factory=list)                   # (w, h) of the last matched blobs
     age: int = 0              # frames since birth
     misses: int = 0           # misses in a row
 
 
 @dataclass
 class Confirmed:
-    """Per reported blob: index into the frame's blobs, hits in the window, mean travel px/frame."""
+    """Per reported blob: index into the frame's blobs, hits in the window, mean travel px/frame,
+    and the box to report (the blob's centre, with the median size of the track's last blobs)."""
 
     index: np.ndarray         # (K,) int
+    boxes: np.ndarray         # (K, 4) xyxy
     hits: np.ndarray          # (K,) int
     travel: np.ndarray        # (K,) float px/frame
 
@@ -67,11 +72,12 @@ class Persistence:
     """k-of-n confirmation with a travel test (module docstring).
 
     confirm_hits k, confirm_window n, min_travel_px (px/frame), match_iou, velocity_gain β,
-    max_misses: the MotionConfig fields of the same names.
+    max_misses, size_frames: the MotionConfig fields of the same names.
     """
 
     def __init__(self, confirm_hits: int, confirm_window: int, min_travel_px: float, match_iou: float,
-                 velocity_gain: float, max_misses: int) -> None:
+                 velocity_gain: float, max_misses: int, size_frames: int = 1) -> None:
+        self.size_frames = max(int(size_frames), 1)
         self.k, self.n = int(confirm_hits), int(confirm_window)
         self.min_travel = float(min_travel_px)
         self.match_iou = float(match_iou)
@@ -110,6 +116,8 @@ class Persistence:
             step = _centre(boxes[j]) - (_centre(c.box) - c.v)
             c.v = (1 - self.beta) * c.v + self.beta * step
             c.box = np.asarray(boxes[j], float).copy()
+            c.sizes.append(c.box[2:] - c.box[:2])
+            del c.sizes[:-self.size_frames]
             c.hits.append(1)
             c.misses = 0
         keep = []
@@ -121,7 +129,7 @@ class Persistence:
             if c.misses <= self.max_misses:
                 keep.append(c)
         # confirmed: judged before unmatched blobs start new candidates
-        idx, hits, travel = [], [], []
+        idx, hits, travel, out = [], [], [], []
         for j, ci in enumerate(matched_c):
             if ci < 0:
                 continue
@@ -130,10 +138,14 @@ class Persistence:
             tr = float(np.linalg.norm(_centre(c.box) - c.birth)) / max(c.age, 1)
             if h >= self.k and tr >= self.min_travel:
                 idx.append(j)
+                half = np.median(np.array(c.sizes), axis=0) / 2
+                ctr = _centre(c.box)
+                out.append(np.concatenate([ctr - half, ctr + half]))
                 hits.append(h)
                 travel.append(tr)
         self.cands = keep
         for j in np.flatnonzero(matched_c < 0):
             b = np.asarray(boxes[j], float).copy()
-            self.cands.append(_Candidate(b, _centre(b), hits=[1]))
-        return Confirmed(np.array(idx, int), np.array(hits, int), np.array(travel, float))
+            self.cands.append(_Candidate(b, _centre(b), hits=[1], sizes=[b[2:] - b[:2]]))
+        return Confirmed(np.array(idx, int), np.array(out, float).reshape(-1, 4), np.array(hits, int),
+                         np.array(travel, float))
