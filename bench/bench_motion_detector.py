@@ -149,13 +149,16 @@ def camera_motions(rec: Recording, kind: str) -> tuple[list[np.ndarray | None], 
     return Hs, frames, poses
 
 
-def run_detector(det, frames, Hs, poses=None) -> tuple[list[Detections], np.ndarray]:
+def run_detector(det, frames, Hs, poses=None, features: list | None = None) -> tuple[list[Detections], np.ndarray]:
+    """Detections per frame and ms per frame; ``features`` receives det.features per frame."""
     out, ms = [], []
     for k, (fr, H) in enumerate(zip(frames, Hs)):
         t0 = time.perf_counter()
         d = det.detect(fr, camera_motion=H, pose=None if poses is None else poses[k])
         ms.append((time.perf_counter() - t0) * 1e3)
         out.append(d)
+        if features is not None:
+            features.append(det.features.copy())
     return out, np.array(ms)
 
 
@@ -164,8 +167,8 @@ def match_counts(rec: Recording, dets: list[tuple[np.ndarray, np.ndarray]], thr:
     """Recall (moving / static gt rows) and precision at IoU >= thr; dets[k] = (xyxy, scores) of frame k+1.
     With min_size, a gt row counts as moving only when it also has sqrt(w h) >= min_size px; a
     detection matched to any other gt row (static, or moving but smaller) is neither a true nor a
-    false positive. ``outcomes``, when given, receives (score, 1 true | 0 false | -1 neither) per
-    detection (for the score calibration)."""
+    false positive. ``outcomes``, when given, receives 1 (true) | 0 (false) | -1 (neither) per
+    detection of the scored frames, in order (for the score calibration)."""
     W, H = rec.width, rec.height
     inside = ((rec.gt_xyxy[:, 0] >= border) & (rec.gt_xyxy[:, 1] >= border)
               & (rec.gt_xyxy[:, 2] <= W - border) & (rec.gt_xyxy[:, 3] <= H - border))
@@ -190,7 +193,7 @@ def match_counts(rec: Recording, dets: list[tuple[np.ndarray, np.ndarray]], thr:
         mv = moving[g][r]
         label[c] = np.where(mv, 1, -1)
         if outcomes is not None:
-            outcomes.extend(zip(np.asarray(scores, float), label))
+            outcomes.extend(label.tolist())
         n["mov_hit"] += int((mv & gi[r]).sum())
         n["sta_hit"] += int((~mv & gi[r]).sum())
         n["tp"] += int(mv.sum())
@@ -229,48 +232,60 @@ def sim_dets(rec: Recording) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def evaluate(folder, config: MotionConfig, cmc: str = "telemetry", min_speed: float = 0.5, skip: int = 10,
-             min_size: float = 16.0, outcomes: list | None = None) -> dict:
-    """Detector-level figures of one recording (module docstring); ``outcomes`` collects
-    (score, label) at IoU 0.5 against the moving rows >= min_size px."""
+             min_size: float = 16.0, samples: list | None = None) -> dict:
+    """Detector-level figures of one recording (module docstring); ``samples`` receives
+    (features (K, 5), scores (K,), labels (K,)) of the scored frames' detections, labelled at IoU
+    0.5 against the moving rows >= min_size px (1 true, 0 false, -1 neither)."""
     rec = load_recording(folder)
     Hs, frames, poses = camera_motions(rec, cmc)
     det = MotionDetector(config, camera=load_camera_yaml(rec.folder / "camera.yaml"))
-    out, ms = run_detector(det, frames, Hs, poses)
+    feats: list = []
+    out, ms = run_detector(det, frames, Hs, poses, feats)
     dets = [(d.xyxy, d.scores) for d in out]
+    labels: list = []
     r = {"recording": str(folder), "size": f"{rec.width}x{rec.height}", "frames": rec.frames, "cmc": cmc,
          "ms_median": float(np.median(ms[skip:])), "ms_p90": float(np.percentile(ms[skip:], 90)),
          "blobs_per_frame": det.stats.candidates / max(det.stats.frames, 1)}
     for thr in (0.3, 0.5):
         r[f"iou{thr}"] = match_counts(rec, dets, thr, min_speed, skip)
         r[f"iou{thr}_min{min_size:g}"] = match_counts(rec, dets, thr, min_speed, skip, min_size=min_size,
-                                                      outcomes=outcomes if thr == 0.5 else None)
+                                                      outcomes=labels if thr == 0.5 else None)
+    if samples is not None:
+        samples.append((np.concatenate(feats[skip:]), np.concatenate([d.scores for d in out[skip:]]),
+                        np.array(labels, int)))
     r["sim_det_iou0.5"] = match_counts(rec, sim_dets(rec), 0.5, min_speed, skip, min_size=min_size)
     return r
 
 
-def calibration(outcomes: list, bins: int = 8) -> tuple[list[float], list[float]]:
-    """(knots, precision): precision (true / (true + false), 'neither' left out) in ``bins``
-    equal-count bins of the raw score, made non-decreasing (pool adjacent violators); the knots
-    are the bins' mean scores (MotionConfig.score_knots / score_precision)."""
-    a = np.array([(s, l) for s, l in outcomes if l >= 0], float)
-    if len(a) < bins:
-        return [], []
-    a = a[np.argsort(a[:, 0])]
-    parts = np.array_split(a, bins)
-    x = [float(p[:, 0].mean()) for p in parts]
-    y = [float(p[:, 1].mean()) for p in parts]
-    w = [len(p) for p in parts]
-    blocks = [[x[i], y[i], w[i], 1] for i in range(bins)]   # pool adjacent violators on y
-    i = 0
-    while i < len(blocks) - 1:
-        if blocks[i][1] > blocks[i + 1][1]:
-            b0, b1 = blocks[i], blocks.pop(i + 1)
-            tot = b0[2] + b1[2]
-            blocks[i] = [(b0[0] * b0[2] + b1[0] * b1[2]) / tot, (b0[1] * b0[2] + b1[1] * b1[2]) / tot, tot, 0]
-            i = max(i - 1, 0)
-        else:
-            i += 1
-    return [round(b[0], 4) for b in blocks], [round(b[1], 4) for b in blocks]
+def fit_score(samples: list, ridge: float = 1e-3, iters: int = 25) -> list[float]:
+    """Logistic weights (bias first) of P(true | features) over the samples' true / false
+    detections (Newton / IRLS with a small ridge), for MotionConfig.score_weights."""
+    X = np.concatenate([f for f, _, _ in samples])
+    y = np.concatenate([lab for _, _, lab in samples])
+    X, y = X[y >= 0], y[y >= 0].astype(float)
+    A = np.column_stack([np.ones(len(X)), X])                # (N, 6)
+    w = np.zeros(A.shape[1])
+    for _ in range(iters):
+        p = 1.0 / (1.0 + np.exp(-A @ w))
+        g = A.T @ (p - y) + ridge * w
+        Hm = (A * (p * (1 - p))[:, None]).T @ A + ridge * np.eye(len(w))
+        step = np.linalg.solve(Hm, g)
+        w -= step
+        if np.abs(step).max() < 1e-6:
+            break
+    return [round(float(v), 4) for v in w]
+
+
+def reliability(samples: list, edges=(0.0, 0.2, 0.4, 0.6, 0.8, 1.01)) -> list[tuple[str, int, float]]:
+    """(score bin, detections, precision = true / (true + false)) of the reported scores."""
+    s = np.concatenate([sc for _, sc, _ in samples])
+    y = np.concatenate([lab for _, _, lab in samples])
+    s, y = s[y >= 0], y[y >= 0]
+    rows = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = (s >= lo) & (s < hi)
+        rows.append((f"{lo:.1f}-{min(hi, 1.0):.1f}", int(m.sum()), float(y[m].mean()) if m.any() else float("nan")))
+    return rows
 
 
 def end_to_end(folders: list[Path], config: MotionConfig, tmp: Path) -> dict:
@@ -342,17 +357,17 @@ def main(argv=None) -> int:
         _check_split(args.recordings, args.split)
     cfg = load_detector_config(args.config).motion if args.config else MotionConfig()
     cfg = _override(cfg, args.set)
-    if args.calibrate:   # calibrate the raw blob score: the calibration in force is switched off
+    if args.calibrate:   # fit on every confirmed blob: the score and its threshold in force are switched off
         import dataclasses
-        cfg = dataclasses.replace(cfg, score_knots=(), score_precision=(), min_confirmed_score=0.0)
+        cfg = dataclasses.replace(cfg, score_weights=(), min_confirmed_score=0.0)
     results = {"config": cfg.__dict__, "cv2_threads": cv2.getNumThreads(), "recordings": []}
     ms = f"min{args.min_size:g}"
     print(f"{'recording':<26} {'R@.5 mov>=' + format(args.min_size, 'g'):>11} {'P@.5':>5} {'R@.3':>5} {'P@.3':>5} "
           f"{'R@.5 all-mov':>12} {'blobs/f':>7} {'det/f':>5} {'ms med':>6} {'simdet R@.5':>11}")
-    outcomes: list = []
+    samples: list = []
     tot = {"hit": 0.0, "n": 0, "tp": 0.0, "dt": 0.0}
     for folder in args.recordings:
-        r = evaluate(folder, cfg, args.cmc, args.min_speed, args.skip, args.min_size, outcomes)
+        r = evaluate(folder, cfg, args.cmc, args.min_speed, args.skip, args.min_size, samples)
         results["recordings"].append(r)
         a, b, c = r[f"iou0.5_{ms}"], r[f"iou0.3_{ms}"], r["iou0.5"]
         tot["hit"] += a["recall_moving"] * a["gt_moving"]
@@ -364,10 +379,14 @@ def main(argv=None) -> int:
               f"{r['ms_median']:6.2f} {r['sim_det_iou0.5']['recall_moving']:11.3f}", flush=True)
     results["pooled"] = {"recall": tot["hit"] / max(tot["n"], 1), "precision": tot["tp"] / max(tot["dt"], 1)}
     print(f"{'pooled':<26} {results['pooled']['recall']:11.3f} {results['pooled']['precision']:5.2f}")
+    results["reliability"] = reliability(samples)
+    print("score bin   detections  precision (IoU 0.5, moving >= min-size)")
+    for b, n, p in results["reliability"]:
+        print(f"  {b}  {n:10d}  {p:9.3f}")
     if args.calibrate:
-        k, p = calibration(outcomes)
-        results["calibration"] = {"score_knots": k, "score_precision": p}
-        print(f"  score_knots: {k}\n  score_precision: {p}")
+        w = fit_score(samples)
+        results["score_weights"] = w
+        print(f"  score_weights: {w}")
     if args.e2e:
         with tempfile.TemporaryDirectory() as tmp:
             e = end_to_end([Path(f) for f in args.recordings], cfg, Path(tmp))

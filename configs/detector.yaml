@@ -42,8 +42,8 @@ motion:                # weight-free, camera-motion-compensated frame difference
   size_frames: 1       # reported box: the median size of the short track's last blobs (1 = the blob's own)
   min_width_m: 0.0     # size limits (with a pose): the box's bottom edge on the ground must be
   max_width_m: 1000.0  # between these widths in metres
-  score_knots: []      # reported score = precision at the raw score (piecewise linear; fitted on tune seeds
-  score_precision: []  # with bench/bench_motion_detector.py --calibrate); empty = raw score
+  score_weights: []    # score = P(true | features): logistic weights (bias first) fitted on tune seeds with
+                       # bench/bench_motion_detector.py --calibrate; [] = the raw blob score
   min_confirmed_score: 0.0  # confirmed blobs scoring below this (calibrated) are not reported
 
 onnx:                  # ONNX export run with onnxruntime: YOLOX, YOLOv5, YOLOv8/YOLO11, or with built-in NMS

@@ -87,12 +87,16 @@ def test_size_limits_from_geometry_match_the_pinhole_width():
 
 
 def test_calibrated_score_and_its_validation():
-    det = MotionDetector(MotionConfig(score_knots=(0.2, 0.8), score_precision=(0.1, 0.7)))
-    np.testing.assert_allclose(det._calibrated(np.array([0.0, 0.5, 1.0])), [0.1, 0.4, 0.7])
-    with pytest.raises(ConfigError, match="score_knots"):
-        MotionConfig(score_knots=(0.5, 0.2), score_precision=(0.1, 0.2))
-    with pytest.raises(ConfigError, match="score_knots"):
-        MotionConfig(score_knots=(0.2,), score_precision=(1.5,))
+    w = (-1.0, 2.0, 0.5, 0.0, -1.0, 0.25)
+    det = MotionDetector(MotionConfig(score_weights=w))
+    phi = np.array([[0.9, 0.8, 0.7, 0.1, 2.5], [0.2, 0.6, 0.0, 1.2, 1.0]])
+    z = np.array([-1 + 2 * 0.9 + 0.5 * 0.8 - 0.1 + 0.25 * 2.5, -1 + 2 * 0.2 + 0.5 * 0.6 - 1.2 + 0.25 * 1.0])
+    np.testing.assert_allclose(det._calibrated(phi, phi[:, 0]), 1 / (1 + np.exp(-z)))
+    np.testing.assert_allclose(MotionDetector(MotionConfig())._calibrated(phi, phi[:, 0]), phi[:, 0])  # no weights
+    with pytest.raises(ConfigError, match="score_weights"):
+        MotionConfig(score_weights=(1.0, 2.0))
+    with pytest.raises(ConfigError, match="score_weights"):
+        MotionConfig(score_weights=(float("nan"),) * 6)
     with pytest.raises(ConfigError, match="median_samples"):
         MotionConfig(median_samples=4)
 

@@ -7,6 +7,7 @@ The YAML has one section per detector (``motion:``, ``onnx:``, ``dets:``); every
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -17,6 +18,8 @@ from dmtrack.config import ConfigError, read_yaml
 __all__ = ["MotionConfig", "OnnxConfig", "DetsConfig", "DetectorConfig", "load_detector_config",
            "DEFAULT_CONFIG_PATH", "detector_config_from_dict", "ONNX_LAYOUTS"]
 
+#: features of the motion detector's calibrated score (MotionConfig.score_weights has one more: the bias)
+N_SCORE_FEATURES = 5
 #: the repository's configs/detector.yaml (may be absent in an installed package)
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "detector.yaml"
 
@@ -104,9 +107,11 @@ class MotionConfig:
     max_width_m     bottom edge of a blob's box, back-projected to the flat ground height_agl below
                     the camera, must be this wide (metres; a pedestrian ~0.5, a bus ~12 seen
                     side-on, ~3 end-on); blobs outside are not objects (speckle, bad warps)
-    score_knots     the reported score is the precision measured at the blob's raw score:
-    score_precision piecewise linear through (score_knots[i], score_precision[i]), fitted on tune
-                    recordings (bench/bench_motion_detector.py --calibrate); empty = the raw score
+    score_weights   the reported score is the probability that a confirmed blob is a true
+                    detection (a moving object, IoU >= 0.5): σ(w₀ + Σ wᵢ φᵢ) over the features φ =
+                    (raw score, hits / confirm_window, log(1 + travel px/frame), size deviation
+                    |log(w / w_median)| + |log(h / h_median)|, log10(area px²)), a logistic fit on
+                    tune recordings (bench/bench_motion_detector.py --calibrate); () = the raw score
     min_confirmed_score  confirmed blobs scoring (calibrated) below this are not reported
     """
 
@@ -144,23 +149,18 @@ class MotionConfig:
     size_frames: int = _f(1, 1, 30)
     min_width_m: float = _f(0.0, 0.0, None)
     max_width_m: float = _f(1000.0, 0.0, None)
-    score_knots: tuple = _f(())
-    score_precision: tuple = _f(())
+    score_weights: tuple = _f(())
     min_confirmed_score: float = _f(0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         _validate_instance(self, "MotionConfig", "motion")
-        for name in ("score_knots", "score_precision"):      # YAML lists → tuples (hashable, comparable)
-            object.__setattr__(self, name, tuple(getattr(self, name)))
+        object.__setattr__(self, "score_weights", tuple(self.score_weights))   # YAML list → tuple (comparable)
         if self.median_samples and self.median_samples % 2 == 0:
             raise ConfigError(f"motion.median_samples must be 0 (off) or odd, got {self.median_samples!r}")
-        num = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (*self.score_knots, *self.score_precision))
-        if (not num or len(self.score_knots) != len(self.score_precision)
-                or list(self.score_knots) != sorted(self.score_knots)
-                or not all(0 <= v <= 1 for v in self.score_precision)):
-            raise ConfigError("motion.score_knots / motion.score_precision: numbers, equal lengths, knots increasing, "
-                              f"precisions in [0, 1]; got "
-                              f"{self.score_knots!r} / {self.score_precision!r}")
+        if self.score_weights and (len(self.score_weights) != N_SCORE_FEATURES + 1 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in self.score_weights)):
+            raise ConfigError(f"motion.score_weights must be empty or {N_SCORE_FEATURES + 1} finite numbers "
+                              f"(bias first), got {self.score_weights!r}")
 
 
 #: ONNX output layouts (companion.detectors.onnx documents each)

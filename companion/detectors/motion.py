@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 
 from companion.detectors.base import Detector, FrameLike, register_detector
-from companion.detectors.config import DetectorConfig, MotionConfig
+from companion.detectors.config import N_SCORE_FEATURES, DetectorConfig, MotionConfig
 from companion.detectors.persistence import Persistence
 from companion.sources.base import Frame
 from dmtrack.geometry.camera import CameraModel, intersect_ground
@@ -96,6 +96,7 @@ class MotionDetector(Detector):
         self.class_names = {self.config.class_id: "moving"}
         self.stats = MotionStats()
         self.threshold = float("nan")
+        self.features = np.zeros((0, N_SCORE_FEATURES))   # of the last reported detections (with persistence)
         c = self.config
         self._open_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.morph_open,) * 2) if c.morph_open > 1 else None
         self._close_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.morph_close,) * 2) if c.morph_close > 1 else None
@@ -254,12 +255,19 @@ class MotionDetector(Detector):
         conf = self._persist.update(blobs.xyxy, self._H_full)
         self.stats.candidates += len(blobs)
         if conf.index.size == 0:
+            self.features = np.zeros((0, N_SCORE_FEATURES))
             return Detections.empty()
         i = conf.index
-        score = self._calibrated(blobs.scores[i])
+        boxes = conf.boxes
+        wh = np.clip(boxes[:, 2:] - boxes[:, :2], 1.0, None)
+        # (K, 5) the calibrated score's features (MotionConfig.score_weights)
+        self.features = np.column_stack([blobs.scores[i], conf.hits / self.config.confirm_window,
+                                         np.log1p(conf.travel), conf.size_dev, np.log10(wh[:, 0] * wh[:, 1])])
+        score = self._calibrated(self.features, blobs.scores[i])
         order = np.argsort(-score, kind="stable")
         keep = order[score[order] >= self.config.min_confirmed_score]
-        return Detections(conf.boxes[keep], score[keep], blobs.classes[i][keep])
+        self.features = self.features[keep]
+        return Detections(boxes[keep], score[keep], blobs.classes[i][keep])
 
     def _plausible_size(self, xyxy: np.ndarray, pose) -> np.ndarray:
         """(M,) bool: the box's bottom edge, back-projected to the flat ground (height_agl below
@@ -279,12 +287,12 @@ class MotionDetector(Detector):
         width_m = np.linalg.norm(g[:m, :2] - g[m:, :2], axis=1)
         return ~np.isfinite(width_m) | ((width_m >= c.min_width_m) & (width_m <= c.max_width_m))
 
-    def _calibrated(self, raw: np.ndarray) -> np.ndarray:
-        """Precision at the blob's raw score (piecewise linear through score_knots → score_precision)."""
-        c = self.config
-        if not c.score_knots:
+    def _calibrated(self, features: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        """σ(w₀ + features · w) (MotionConfig.score_weights), or the raw score without weights."""
+        w = self.config.score_weights
+        if not w:
             return raw
-        return np.interp(raw, c.score_knots, c.score_precision)
+        return 1.0 / (1.0 + np.exp(-(w[0] + features @ np.asarray(w[1:], float))))
 
     def _detect_blobs(self, frame: FrameLike, camera_motion: np.ndarray | None) -> Detections:
         """Steps 1-8: the blobs of this frame; sets self._H_full (the refined camera motion,

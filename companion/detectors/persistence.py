@@ -55,6 +55,7 @@ class Confirmed:
 
     index: np.ndarray         # (K,) int
     boxes: np.ndarray         # (K, 4) xyxy
+    size_dev: np.ndarray      # (K,) |log(w / w_median)| + |log(h / h_median)| of the blob
     hits: np.ndarray          # (K,) int
     travel: np.ndarray        # (K,) float px/frame
 
@@ -129,7 +130,7 @@ class Persistence:
             if c.misses <= self.max_misses:
                 keep.append(c)
         # confirmed: judged before unmatched blobs start new candidates
-        idx, hits, travel, out = [], [], [], []
+        idx, hits, travel, out, dev = [], [], [], [], []
         for j, ci in enumerate(matched_c):
             if ci < 0:
                 continue
@@ -138,7 +139,9 @@ class Persistence:
             tr = float(np.linalg.norm(_centre(c.box) - c.birth)) / max(c.age, 1)
             if h >= self.k and tr >= self.min_travel:
                 idx.append(j)
-                half = np.median(np.array(c.sizes), axis=0) / 2
+                med = np.median(np.array(c.sizes), axis=0)
+                half = med / 2
+                dev.append(float(np.abs(np.log(np.maximum(c.sizes[-1], 1e-3) / np.maximum(med, 1e-3))).sum()))
                 ctr = _centre(c.box)
                 out.append(np.concatenate([ctr - half, ctr + half]))
                 hits.append(h)
@@ -147,5 +150,5 @@ class Persistence:
         for j in np.flatnonzero(matched_c < 0):
             b = np.asarray(boxes[j], float).copy()
             self.cands.append(_Candidate(b, _centre(b), hits=[1], sizes=[b[2:] - b[:2]]))
-        return Confirmed(np.array(idx, int), np.array(out, float).reshape(-1, 4), np.array(hits, int),
-                         np.array(travel, float))
+        return Confirmed(np.array(idx, int), np.array(out, float).reshape(-1, 4), np.array(dev, float),
+                         np.array(hits, int), np.array(travel, float))
