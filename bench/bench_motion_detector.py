@@ -1,29 +1,37 @@
-"""Quality and cost of the weight-free motion detector on generated recordings.
+"""Quality and cost of the weight-free motion detector on generated recordings (issue 14's figures).
 
+    python -m companion.sim.cli --preset orbit --seed 2002 --frames 300 --out /tmp/test/orbit_2002  # one per preset
+    python bench/bench_motion_detector.py /tmp/test/* --split test --e2e             # the issue's figures
+    python bench/bench_motion_detector.py /tmp/tune/* --split tune --calibrate       # fit score_weights
     python bench/bench_motion_detector.py                          # the shipped recordings
-    python bench/bench_motion_detector.py /tmp/rec_a /tmp/rec_b    # any companion.sim folders
     python bench/bench_motion_detector.py --cmc image --json out.json --set motion.frames=2
 
 Per recording (video.mp4 + frames.csv + flight.tlog + camera.yaml + gt/gt.txt + gt_world.csv):
 
 * camera motion per frame from the telemetry (``--cmc telemetry``, default: flight.tlog →
   TelemetryStore → homography at frames.csv stamps − meta.json ``capture_delay_s``) or from the
-  image (``--cmc image``, sparse flow); its cost is not in the detector's ms/frame;
+  image (``--cmc image``, sparse flow); its cost is not in the detector's ms/frame; the pose at
+  the exposure goes to the detector (size limits);
 * ground truth split by ground speed (gt_world.csv, central difference over ±3 frames): a gt row
   is *moving* when its target moves ≥ ``--min-speed`` m/s at that frame, else *static* (parked
   cars, stopped pedestrians — a frame-difference detector cannot see them);
-* recall of moving rows and of static rows, and precision, at IoU 0.3 and 0.5 (one-to-one
-  Hungarian matching per frame against all gt rows; a detection matched to a static row counts
-  neither as a true nor as a false positive); the first ``--skip`` frames (no history) and gt
-  boxes cut by the image border are left out of recall;
+* the issue's detector figures: recall of the moving rows of size sqrt(w h) ≥ ``--min-size``
+  (16 px) and precision at IoU 0.5 (and 0.3): one-to-one Hungarian matching per frame against all
+  gt rows; a detection matched to a row that is static or smaller than min-size counts neither as
+  a true nor as a false positive, an unmatched one is false; the first ``--skip`` frames (no
+  history) and gt boxes cut by the image border are left out of recall; also the recall of all
+  moving rows (any size) at IoU 0.5, and the simulated det.txt's recall for reference;
+* the reliability of the score: measured precision per bin of the reported score;
 * ms/frame of ``detect`` (median and p90; ``cv2`` threads as the machine has);
-* HOTA of ``dmtrack.Tracker`` (configs/tracker.yaml, the same camera motion) on the motion
-  detections and on the generator's simulated ``det.txt``: against all gt rows ("HOTA all") and
-  against the moving rows only ("HOTA moving": static rows become distractors, class 7, so boxes
-  on them are neither rewarded nor punished).
+* ``--e2e``: ``dmtrack-companion`` end to end (video, frames.csv, flight.tlog, camera.yaml,
+  ``--detector motion --cmc auto --latency auto``, the same detector settings) per recording, scored
+  with TrackEval (dmtrack.eval) against **all** gt rows (moving and static): MOTA / HOTA / IDF1 per
+  recording and combined over all; fps = frames / wall time of the app loop, and frames per CPU
+  second (the machine is shared: wall time depends on the others' load).
 
-No tuning happens here; defaults are chosen on recordings generated with other seeds than those
-reported (see configs/detector.yaml).
+No tuning happens here: ``--calibrate`` fits the score on whatever it is given (give it tune seeds,
+1000–1999, ``--split tune`` checks), and the defaults in configs/detector.yaml were chosen on tune
+recordings; tables report test seeds (``--split test``).
 """
 from __future__ import annotations
 
@@ -300,12 +308,20 @@ def end_to_end(folders: list[Path], config: MotionConfig, tmp: Path) -> dict:
     for folder in folders:
         name = Path(folder).name
         run = tmp / "runs" / name
+        import resource
+
+        r0 = resource.getrusage(resource.RUSAGE_SELF)
         s = app_end_to_end(Path(folder), config, run)
+        r1 = resource.getrusage(resource.RUSAGE_SELF)
+        cpu_s = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
         (gt_root / name).symlink_to(Path(folder).resolve())
         (res_root / f"{name}.txt").write_bytes((run / "tracks.txt").read_bytes())
-        per[name] = {"fps": s["fps"], "frames": s["frames"], "tracks_created": s["tracks_created"],
+        # cpu_fps: frames / CPU seconds of the whole run (all threads): what the app sustains
+        # with one core to itself; fps (wall) depends on what else this shared machine runs
+        per[name] = {"fps": s["fps"], "cpu_fps": s["frames"] / max(cpu_s, 1e-9), "frames": s["frames"], "tracks_created": s["tracks_created"],
                      "detections": s["detections"], "cmc_sources": s["cmc_sources"]}
-        print(f"  {name}: app {s['frames']} frames at {s['fps']:.1f} fps, {s['tracks_created']} tracks",
+        print(f"  {name}: app {s['frames']} frames at {s['fps']:.1f} fps (wall), {per[name]['cpu_fps']:.1f} "
+              f"frames per CPU second, {s['tracks_created']} tracks",
               file=sys.stderr, flush=True)
     ev = evaluate_mot(gt_root, res_root)
     for name, sc in ev.sequences.items():
@@ -383,6 +399,13 @@ def main(argv=None) -> int:
     print("score bin   detections  precision (IoU 0.5, moving >= min-size)")
     for b, n, p in results["reliability"]:
         print(f"  {b}  {n:10d}  {p:9.3f}")
+    print("min score   precision  recall (IoU 0.5, moving >= min-size; what min_confirmed_score would give)")
+    sc = np.concatenate([x for _, x, _ in samples])
+    lab = np.concatenate([y for _, _, y in samples])
+    for thr in (0.0, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8):
+        m = sc >= thr
+        t, f = int((lab[m] == 1).sum()), int((lab[m] == 0).sum())
+        print(f"  {thr:.1f}       {t / max(t + f, 1):9.3f}  {t / max(tot['n'], 1):6.3f}")
     if args.calibrate:
         w = fit_score(samples)
         results["score_weights"] = w
@@ -391,9 +414,10 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             e = end_to_end([Path(f) for f in args.recordings], cfg, Path(tmp))
         results["end_to_end"] = e
-        print(f"{'app end to end':<26} {'MOTA':>6} {'HOTA':>6} {'IDF1':>6} {'fps':>6} {'tracks':>6}")
+        print(f"{'app end to end':<26} {'MOTA':>6} {'HOTA':>6} {'IDF1':>6} {'fps':>6} {'cpufps':>6} {'tracks':>6}")
         for name, v in e["per_recording"].items():
-            print(f"{name:<26} {v['MOTA']:6.1f} {v['HOTA']:6.1f} {v['IDF1']:6.1f} {v['fps']:6.1f} {v['tracks_created']:6d}")
+            print(f"{name:<26} {v['MOTA']:6.1f} {v['HOTA']:6.1f} {v['IDF1']:6.1f} {v['fps']:6.1f} {v['cpu_fps']:6.1f} "
+                  f"{v['tracks_created']:6d}")
         c = e["combined"]
         print(f"{'combined':<26} {c['MOTA']:6.1f} {c['HOTA']:6.1f} {c['IDF1']:6.1f}")
     if args.json:

@@ -4,13 +4,14 @@
 # `detector:` section of --config (the same sections: motion, onnx, dets) is used when given.
 # Every field is optional: a file with only `onnx: {layout: yolov8}` keeps the other defaults.
 
-# The motion defaults are the moving-camera profile (MOVING_CAMERA_PROFILE in companion/detectors/motion.py),
-# better than the plain frame difference on every shipped recording (bench/RESULTS_motion_detector.md);
-# the plain difference: gap: 2, refine_iters: 0, background_rate: 0.0 (PLAIN_FRAME_DIFFERENCE)
+# The motion defaults are issue 14's precision-first profile, chosen on tune seeds (bench/RESULTS_motion_detector.md):
+# gap 4, size limits, persistence (3 of 5 frames, travel >= 0.5 px/frame), calibrated score. Issue 17's
+# moving-camera profile (every blob reported): gap: 12 and confirm_hits: 1, size_frames: 1, min_width_m: 0,
+# max_width_m: 1000, score_weights: [] (MOVING_CAMERA_PROFILE); the plain difference: PLAIN_FRAME_DIFFERENCE.
 motion:                # weight-free, camera-motion-compensated frame difference
   scale: 0.5           # work at half resolution
   frames: 3            # 3 = three-frame difference min(|I_t - I_t-k|, |I_t - I_t-2k|) (no ghost); 2 = |I_t - I_t-k|
-  gap: 12              # k frames (homographies chained); ~ object length / speed: flat objects show only where they moved
+  gap: 4               # k frames (homographies chained); ~ object length / speed: flat objects show only where they moved
   refine_iters: 2      # residual-translation fit per frame on top of H (telemetry H is off by 1-7 px at 1280x720); 0 = off
   refine_max_px: 12.0  # larger corrections (full-res px) are not applied
   tolerance: 0         # compare with the min..max of the reference's (2t+1)^2 neighbourhood (0 = plain difference)
@@ -31,18 +32,16 @@ motion:                # weight-free, camera-motion-compensated frame difference
   min_score: 0.05
   max_detections: 200
   class_id: 0
-  median_samples: 0    # odd m > 0: background = median of the last m samples (every median_step frames), warped; 0 = off
-  median_step: 6
-  confirm_hits: 1      # report a blob only when its short track was seen in >= confirm_hits of confirm_window frames (1 = off)
+  confirm_hits: 3      # report a blob only when its short track was seen in >= confirm_hits of confirm_window frames (1 = off)
   confirm_window: 5
-  min_travel_px: 0.0   # ... and moved >= this many px/frame on average (camera motion removed): parallax stays in place
+  min_travel_px: 0.5   # ... and moved >= this many px/frame on average (camera motion removed): parallax stays in place
   match_iou: 0.2       # IoU to continue a short track
   velocity_gain: 0.5   # short-track velocity update gain
   max_misses: 2        # short track dropped after this many missed frames in a row
-  size_frames: 1       # reported box: the median size of the short track's last blobs (1 = the blob's own)
-  min_width_m: 0.0     # size limits (with a pose): the box's bottom edge on the ground must be
-  max_width_m: 1000.0  # between these widths in metres
-  score_weights: []    # score = P(true | features): logistic weights (bias first) fitted on tune seeds with
+  size_frames: 5       # reported box: the median size of the short track's last blobs (1 = the blob's own)
+  min_width_m: 0.35    # size limits (with a pose): the box's bottom edge on the ground must be
+  max_width_m: 14.0    # between these widths in metres
+  score_weights: [-8.2998, 5.1751, 3.2954, 1.5003, -3.0797, -0.3645]  # score = P(true | features): logistic weights (bias first) fitted on tune seeds with
                        # bench/bench_motion_detector.py --calibrate; [] = the raw blob score
   min_confirmed_score: 0.0  # confirmed blobs scoring below this (calibrated) are not reported
 

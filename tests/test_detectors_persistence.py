@@ -1,6 +1,6 @@
 """The motion detector's precision stages (issue 14): temporal persistence of blobs (k-of-n short
 tracks with a travel test, carried by the camera motion), size limits from the camera geometry,
-the calibrated score, and the median background's per-pixel median."""
+and the calibrated score."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from companion.detectors import MotionConfig, MotionDetector
-from companion.detectors.motion import _median
 from companion.detectors.persistence import Persistence
 from dmtrack.config import ConfigError
 from dmtrack.geometry.camera import CameraModel
@@ -92,20 +91,11 @@ def test_calibrated_score_and_its_validation():
     phi = np.array([[0.9, 0.8, 0.7, 0.1, 2.5], [0.2, 0.6, 0.0, 1.2, 1.0]])
     z = np.array([-1 + 2 * 0.9 + 0.5 * 0.8 - 0.1 + 0.25 * 2.5, -1 + 2 * 0.2 + 0.5 * 0.6 - 1.2 + 0.25 * 1.0])
     np.testing.assert_allclose(det._calibrated(phi, phi[:, 0]), 1 / (1 + np.exp(-z)))
-    np.testing.assert_allclose(MotionDetector(MotionConfig())._calibrated(phi, phi[:, 0]), phi[:, 0])  # no weights
+    np.testing.assert_allclose(MotionDetector(MotionConfig(score_weights=()))._calibrated(phi, phi[:, 0]), phi[:, 0])
     with pytest.raises(ConfigError, match="score_weights"):
         MotionConfig(score_weights=(1.0, 2.0))
     with pytest.raises(ConfigError, match="score_weights"):
         MotionConfig(score_weights=(float("nan"),) * 6)
-    with pytest.raises(ConfigError, match="median_samples"):
-        MotionConfig(median_samples=4)
-
-
-@pytest.mark.parametrize("m", [1, 3, 5, 7])
-def test_median_of_layers_equals_numpy(m):
-    rng = np.random.default_rng(m)
-    layers = [rng.integers(0, 256, (17, 23), dtype=np.uint8) for _ in range(m)]
-    np.testing.assert_array_equal(_median(layers), np.median(np.stack(layers), axis=0).astype(np.uint8))
 
 
 def test_detector_with_persistence_reports_a_mover_not_a_static_scene():

@@ -35,10 +35,13 @@ def _f(default, lo=None, hi=None, choices=None, odd=False):
 class MotionConfig:
     """Weight-free motion detector (companion.detectors.motion). Pixels are full-resolution.
 
-    The defaults are the moving-camera profile (gap 12, refine_iters 2, background_rate 0.25),
-    better than the plain frame difference (``PLAIN_FRAME_DIFFERENCE`` in companion.detectors.motion:
-    gap 2, no refinement, no background) on every shipped recording, with telemetry or image
-    camera motion (bench/RESULTS_motion_detector.md).
+    The defaults are the precision-first profile of issue 14, chosen on tune recordings (seeds
+    1000-1005, one per moving-camera preset; bench/RESULTS_motion_detector.md): the warped running
+    background gated by a 4-frame-gap difference, size limits from the geometry (0.35-14 m),
+    temporal persistence (3 of 5 frames, >= 0.5 px/frame of travel), the short track's median
+    size, and the calibrated score (logistic weights fitted with bench/bench_motion_detector.py
+    --calibrate on the tune recordings). ``MOVING_CAMERA_PROFILE`` (issue 17's defaults: gap 12,
+    every blob reported) and ``PLAIN_FRAME_DIFFERENCE`` are in companion.detectors.motion.
 
     scale           work at this fraction of the image size (0.5 = half; lower is faster and
                     misses smaller objects)
@@ -85,12 +88,6 @@ class MotionConfig:
     min_score       blobs scoring below are dropped
     max_detections  keep the best this many per frame
     class_id        class reported for every detection
-    median_samples  m > 0 (odd): the background is the per-pixel median of the last m samples
-                    (one every median_step frames), each warped into the current frame and
-                    re-aligned with it (refine_iters) — an object that moved off a pixel in most
-                    samples is not in it, so there are no trails of half-learnt movers; replaces
-                    the running background (background_rate). 0 = off
-    median_step     frames between two median samples
     confirm_hits    temporal persistence (companion.detectors.persistence): a blob is reported only
                     when its short internal track was seen in >= confirm_hits of its last
                     confirm_window frames (1 = off: every blob is reported)
@@ -117,7 +114,7 @@ class MotionConfig:
 
     scale: float = _f(0.5, 0.05, 1.0)
     frames: int = _f(3, choices=(2, 3))
-    gap: int = _f(12, 1, 30)
+    gap: int = _f(4, 1, 30)
     refine_iters: int = _f(2, 0, 10)
     refine_max_px: float = _f(12.0, 0.0, None)
     tolerance: int = _f(0, 0, 5)
@@ -138,25 +135,21 @@ class MotionConfig:
     min_score: float = _f(0.05, 0.0, 1.0)
     max_detections: int = _f(200, 1, None)
     class_id: int = _f(0, 0, None)
-    median_samples: int = _f(0, 0, 15)
-    median_step: int = _f(6, 1, 60)
-    confirm_hits: int = _f(1, 1, 30)
+    confirm_hits: int = _f(3, 1, 30)
     confirm_window: int = _f(5, 1, 30)
-    min_travel_px: float = _f(0.0, 0.0, None)
+    min_travel_px: float = _f(0.5, 0.0, None)
     match_iou: float = _f(0.2, 0.0, 1.0)
     velocity_gain: float = _f(0.5, 0.0, 1.0)
     max_misses: int = _f(2, 0, 30)
-    size_frames: int = _f(1, 1, 30)
-    min_width_m: float = _f(0.0, 0.0, None)
-    max_width_m: float = _f(1000.0, 0.0, None)
-    score_weights: tuple = _f(())
+    size_frames: int = _f(5, 1, 30)
+    min_width_m: float = _f(0.35, 0.0, None)
+    max_width_m: float = _f(14.0, 0.0, None)
+    score_weights: tuple = _f((-8.2998, 5.1751, 3.2954, 1.5003, -3.0797, -0.3645))
     min_confirmed_score: float = _f(0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         _validate_instance(self, "MotionConfig", "motion")
         object.__setattr__(self, "score_weights", tuple(self.score_weights))   # YAML list → tuple (comparable)
-        if self.median_samples and self.median_samples % 2 == 0:
-            raise ConfigError(f"motion.median_samples must be 0 (off) or odd, got {self.median_samples!r}")
         if self.score_weights and (len(self.score_weights) != N_SCORE_FEATURES + 1 or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in self.score_weights)):
             raise ConfigError(f"motion.score_weights must be empty or {N_SCORE_FEATURES + 1} finite numbers "

@@ -26,6 +26,24 @@ Per frame t (work scale s, e.g. 1/2; ``H`` = camera_motion, previous → current
    full resolution (less the blur radius, by which the blur widened it), score ``(1 - exp(-c / score_contrast)) (1 - exp(-A / score_area))`` with
    ``c`` = mean difference in the blob / τ and ``A`` the full-resolution area.
 
+9. size limits (with a ``pose`` holding height_agl and a camera model): the bottom edge of a
+   blob's box, back-projected to the flat ground, must be ``min_width_m`` … ``max_width_m`` wide;
+10. temporal persistence (``confirm_hits`` > 1; :mod:`companion.detectors.persistence`): a blob is
+   reported only when its short internal track was seen in k of its last n frames and travels
+   (``min_travel_px`` per frame once the camera motion is removed): residual motion explained by
+   the camera motion — parallax of tall static objects against the ground-plane homography,
+   misregistration along edges — flickers in place and is not confirmed; the box is the blob's
+   centre with the short track's median size;
+11. score: with ``score_weights`` the probability that the blob is a true detection,
+   σ(w₀ + w·φ) over φ = (raw score, hits / n, log(1 + travel), size deviation, log10 area),
+   fitted on tune recordings (bench/bench_motion_detector.py --calibrate; a tracker threshold on
+   it is a threshold on precision); blobs below ``min_confirmed_score`` are not reported.
+
+What it sees: objects that move on the ground. A parked car, a standing person, anything still
+is background (stationary objects need a learned detector, ``onnx:``). The homography of the
+ground plane (telemetry, image or fused) leaves tall static structures with residual parallax;
+steps 10 (no travel) and 9 (no plausible footprint) are what keep it out of the reports.
+
 The first frame (two frames in three-frame mode) gives no detections, as does the frame after a
 reset: a change of resolution, a corrupt frame or an invalid homography resets the history
 (counted in ``stats``). Without ``camera_motion`` the previous frame is used unwarped, so a
@@ -49,17 +67,17 @@ from dmtrack.types import Detections
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MotionDetector", "MotionStats", "MOVING_CAMERA_PROFILE", "PLAIN_FRAME_DIFFERENCE"]
+__all__ = ["MotionDetector", "MotionStats", "MOVING_CAMERA_PROFILE", "PLAIN_FRAME_DIFFERENCE", "NO_CONFIRMATION"]
 
-#: The moving-camera profile for UAV video (chosen on recordings generated with seeds other than the
-#: ones reported; bench/bench_motion_detector.py): a 12-frame gap, residual alignment on top of the
-#: telemetry homography, and the warped running background for whole silhouettes. MotionConfig's
-#: defaults since it beat the plain difference on every shipped recording, with telemetry or image
-#: camera motion (bench/RESULTS_motion_detector.md); with it the detector aligns frames itself (so
-#: it still finds objects without camera_motion).
-MOVING_CAMERA_PROFILE = {"gap": 12, "refine_iters": 2, "background_rate": 0.25}
-#: The plain three-frame difference at a 2-frame gap (the default before): ``MotionConfig(**PLAIN_FRAME_DIFFERENCE)``
-PLAIN_FRAME_DIFFERENCE = {"gap": 2, "refine_iters": 0, "background_rate": 0.0}
+#: persistence, size limits and the calibrated score off: every blob as found (the profiles below)
+NO_CONFIRMATION = {"confirm_hits": 1, "size_frames": 1, "min_width_m": 0.0, "max_width_m": 1000.0,
+                   "score_weights": (), "min_confirmed_score": 0.0}
+#: The moving-camera profile of issue 17 (MotionConfig's defaults before issue 14's precision
+#: stages): a 12-frame gap, residual alignment on top of the homography, the warped running
+#: background for whole silhouettes, every blob reported (bench/RESULTS_motion_detector.md).
+MOVING_CAMERA_PROFILE = {"gap": 12, "refine_iters": 2, "background_rate": 0.25, **NO_CONFIRMATION}
+#: The plain three-frame difference at a 2-frame gap (the default before issue 17)
+PLAIN_FRAME_DIFFERENCE = {"gap": 2, "refine_iters": 0, "background_rate": 0.0, **NO_CONFIRMATION}
 
 
 @dataclass
@@ -113,9 +131,6 @@ class MotionDetector(Detector):
         # the image at half the work scale (made when first needed by the refinement)]
         self._ring: deque = deque(maxlen=self._history_len())
         self._bg = None           # (hs, ws) float32 background warped into the current frame
-        # median background: every median_step-th frame [image, None, homography to now]
-        self._samples: deque = deque(maxlen=max(self.config.median_samples, 1))
-        self._since_sample = 0
         self._cur_lo = None
         c = self.config
         self._persist = (Persistence(c.confirm_hits, c.confirm_window, c.min_travel_px, c.match_iou,
@@ -329,7 +344,7 @@ class MotionDetector(Detector):
             Hs = self._refine_lo(cur, ref_lo, Hs)
         if Hs is not None:
             self._H_full = self._Sinv @ Hs @ self._S
-            for e in (*self._ring, *self._samples):   # chain: H_{i→t} = H_{t-1→t} H_{i→t-1}
+            for e in self._ring:          # chain: H_{i→t} = H_{t-1→t} H_{i→t-1}
                 e[2] = Hs if e[2] is None else Hs @ e[2]
         if self.config.background_rate > 0:
             self._update_background_warp(cur, Hs)
@@ -354,12 +369,6 @@ class MotionDetector(Detector):
         if moved and self._erode_k is not None:
             mask = cv2.erode(mask, self._erode_k)  # margin along the warped-in edges
         diff = cv2.bitwise_and(diff, mask)
-        if self.config.median_samples:
-            med = self._median_background(cur)
-            if med is None:
-                return Detections.empty()
-            _, mov = cv2.threshold(diff, self._threshold(diff, mask), 255, cv2.THRESH_BINARY)
-            return self._blobs(cv2.bitwise_and(cv2.absdiff(cur, med), mask), mask, gate=mov)[0]
         if self._bg is None or self.config.background_rate <= 0:
             return self._blobs(diff, mask)
         # background difference (whole silhouettes), kept where the frame difference shows motion
@@ -384,34 +393,6 @@ class MotionDetector(Detector):
                                  cv2.compare(self._age, self.config.protect_frames, cv2.CMP_GT))
         cv2.accumulateWeighted(cur, self._bg, self.config.background_rate, mask=upd)
         return det
-
-    def _median_background(self, cur: np.ndarray) -> np.ndarray | None:
-        """Per-pixel median of the stored samples warped into this frame (pixels a sample does not
-        cover take the current frame's value, so where most samples miss, nothing is detected);
-        None until median_samples samples are stored. Then stores this frame every median_step."""
-        c = self.config
-        med = None
-        if len(self._samples) == c.median_samples:
-            layers = []
-            for e in self._samples:
-                img, _, H = e
-                if c.refine_iters > 0:
-                    # re-align each sample with this frame: the chained homographies drift
-                    # (and the correction is kept, so the chain stays aligned)
-                    e[2] = H = self._refine_lo(cur, cv2.pyrDown(img), H)
-                if H is None:
-                    layers.append(img)
-                    continue
-                out = cur.copy()
-                cv2.warpPerspective(img, H, (self._ws, self._hs), out, flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_TRANSPARENT)
-                layers.append(out)
-            med = _median(layers)
-        self._since_sample += 1
-        if not self._samples or self._since_sample >= c.median_step:
-            self._samples.append([cur, None, None])
-            self._since_sample = 0
-        return med
 
     def _update_background_warp(self, cur: np.ndarray, Hs) -> None:
         """Warp the background into this frame (refined like the references); pixels new to the
@@ -533,16 +514,6 @@ class MotionDetector(Detector):
         lut = np.zeros(n, np.uint8)
         lut[idx + 1] = 255
         return det, lut[labels]
-
-
-def _median(layers: list[np.ndarray]) -> np.ndarray:
-    """Per-pixel median of an odd number of equal uint8 images (odd-even transposition sort)."""
-    a = list(layers)
-    n = len(a)
-    for p in range(n):
-        for i in range(p % 2, n - 1, 2):
-            a[i], a[i + 1] = cv2.min(a[i], a[i + 1]), cv2.max(a[i], a[i + 1])
-    return a[n // 2]
 
 
 def _factory(arg: str | None, config: DetectorConfig, camera: CameraModel | None) -> MotionDetector:
