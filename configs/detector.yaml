@@ -43,7 +43,7 @@ motion:                # weight-free, camera-motion-compensated frame difference
   max_width_m: 14.0    # between these widths in metres
   score_weights: [-8.2998, 5.1751, 3.2954, 1.5003, -3.0797, -0.3645]  # score = P(true | features): logistic weights (bias first) fitted on tune seeds with
                        # bench/bench_motion_detector.py --calibrate; [] = the raw blob score
-  min_confirmed_score: 0.0  # confirmed blobs scoring below this (calibrated) are not reported
+  min_confirmed_score: 0.3  # confirmed blobs scoring below this (calibrated) are not reported
 
 onnx:                  # ONNX export run with onnxruntime: YOLOX, YOLOv5, YOLOv8/YOLO11, or with built-in NMS
   layout: auto         # auto (the model's metadata: Ultralytics -> yolov8 / nms6, YOLOv5 -> yolov5; else yolox) |

@@ -39,7 +39,8 @@ class MotionConfig:
     1000-1005, one per moving-camera preset; bench/RESULTS_motion_detector.md): the warped running
     background gated by a 4-frame-gap difference, size limits from the geometry (0.35-14 m),
     temporal persistence (3 of 5 frames, >= 0.5 px/frame of travel), the short track's median
-    size, and the calibrated score (logistic weights fitted with bench/bench_motion_detector.py
+    size, blobs below 0.3 calibrated score dropped (MOTA >= 0 on the tune recordings end to end),
+    and the calibrated score (logistic weights fitted with bench/bench_motion_detector.py
     --calibrate on the tune recordings). ``MOVING_CAMERA_PROFILE`` (issue 17's defaults: gap 12,
     every blob reported) and ``PLAIN_FRAME_DIFFERENCE`` are in companion.detectors.motion.
 
@@ -145,7 +146,7 @@ class MotionConfig:
     min_width_m: float = _f(0.35, 0.0, None)
     max_width_m: float = _f(14.0, 0.0, None)
     score_weights: tuple = _f((-8.2998, 5.1751, 3.2954, 1.5003, -3.0797, -0.3645))
-    min_confirmed_score: float = _f(0.0, 0.0, 1.0)
+    min_confirmed_score: float = _f(0.3, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         _validate_instance(self, "MotionConfig", "motion")
