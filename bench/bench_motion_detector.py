@@ -270,6 +270,8 @@ def fit_score(samples: list, ridge: float = 1e-3, iters: int = 25) -> list[float
     detections (Newton / IRLS with a small ridge), for MotionConfig.score_weights."""
     X = np.concatenate([f for f, _, _ in samples])
     y = np.concatenate([lab for _, _, lab in samples])
+    if len(X) != len(y):
+        raise SystemExit("--calibrate needs the persistence stage (confirm_hits > 1): it provides the features")
     X, y = X[y >= 0], y[y >= 0].astype(float)
     A = np.column_stack([np.ones(len(X)), X])                # (N, 6)
     w = np.zeros(A.shape[1])

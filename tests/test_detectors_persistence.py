@@ -116,3 +116,45 @@ def test_detector_with_persistence_reports_a_mover_not_a_static_scene():
             frames += 1
             hits += len(out) > 0
         assert lo < hits / frames <= hi, f"target={target}: frames with a detection {hits / frames:.2f}"
+
+
+def test_pipeline_passes_the_exposure_pose_to_a_detector_that_uses_it():
+    """companion.pipeline.FramePipeline: the pose at t − latency reaches detect(pose=...) of a
+    detector with ``uses_pose`` (the motion detector's size limits), and plain detectors keep the
+    two-argument call."""
+    from companion.detectors.base import SafeDetector
+    from companion.pipeline import FramePipeline, PoseOnce
+    from companion.sources import Frame
+    from dmtrack.types import Detections
+
+    class Tracker:
+        def update(self, dets, frame_time=None, camera_motion=None):
+            return []
+
+        def lost_tracks(self):
+            return []
+
+    class WithPose:
+        uses_pose, pixels, seen = True, "image", []
+
+        def detect(self, frame, camera_motion=None, pose=None):
+            self.seen.append(pose)
+            return Detections.empty()
+
+    class Plain:
+        pixels, calls = "image", 0
+
+        def detect(self, frame, camera_motion=None):
+            self.calls += 1
+            return Detections.empty()
+
+    queried = []
+    poses = PoseOnce(lambda t: queried.append(t) or ("pose at", round(t, 3)))
+    img = np.zeros((8, 8, 3), np.uint8)
+    for det in (WithPose(), SafeDetector(WithPose())):
+        WithPose.seen = []
+        FramePipeline(Tracker(), detector=det, poses=poses, latency_s=0.05).step(1, 10.0, frame=Frame(1, 10.0, img))
+        assert WithPose.seen == [("pose at", 9.95)]
+    plain = Plain()
+    FramePipeline(Tracker(), detector=plain, poses=poses).step(1, 11.0, frame=Frame(1, 11.0, img))
+    assert plain.calls == 1
