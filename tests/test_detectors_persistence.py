@@ -96,6 +96,10 @@ def test_calibrated_score_and_its_validation():
         MotionConfig(score_weights=(1.0, 2.0))
     with pytest.raises(ConfigError, match="score_weights"):
         MotionConfig(score_weights=(float("nan"),) * 6)
+    with pytest.raises(ConfigError, match="confirm_hits"):
+        MotionConfig(confirm_hits=6, confirm_window=5)
+    with pytest.raises(ConfigError, match="min_width_m"):
+        MotionConfig(min_width_m=5.0, max_width_m=2.0)
 
 
 def test_detector_with_persistence_reports_a_mover_not_a_static_scene():

@@ -151,6 +151,11 @@ class MotionConfig:
     def __post_init__(self) -> None:
         _validate_instance(self, "MotionConfig", "motion")
         object.__setattr__(self, "score_weights", tuple(self.score_weights))   # YAML list → tuple (comparable)
+        if self.confirm_hits > self.confirm_window:
+            raise ConfigError(f"motion.confirm_hits ({self.confirm_hits}) must be <= motion.confirm_window "
+                              f"({self.confirm_window}): no blob could ever be confirmed")
+        if self.min_width_m > self.max_width_m:
+            raise ConfigError(f"motion.min_width_m ({self.min_width_m}) must be <= motion.max_width_m ({self.max_width_m})")
         if self.score_weights and (len(self.score_weights) != N_SCORE_FEATURES + 1 or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in self.score_weights)):
             raise ConfigError(f"motion.score_weights must be empty or {N_SCORE_FEATURES + 1} finite numbers "
