@@ -401,6 +401,8 @@ def main(argv=None) -> int:
     print("score bin   detections  precision (IoU 0.5, moving >= min-size)")
     for b, n, p in results["reliability"]:
         print(f"  {b}  {n:10d}  {p:9.3f}")
+    # recall here counts every true detection, also of objects cut by the image border (left out
+    # of the pooled recall above), so it reads slightly higher
     print("min score   precision  recall (IoU 0.5, moving >= min-size; what min_confirmed_score would give)")
     sc = np.concatenate([x for _, x, _ in samples])
     lab = np.concatenate([y for _, _, y in samples])
