@@ -7,6 +7,7 @@ The YAML has one section per detector (``motion:``, ``onnx:``, ``dets:``); every
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -17,6 +18,8 @@ from dmtrack.config import ConfigError, read_yaml
 __all__ = ["MotionConfig", "OnnxConfig", "DetsConfig", "DetectorConfig", "load_detector_config",
            "DEFAULT_CONFIG_PATH", "detector_config_from_dict", "ONNX_LAYOUTS"]
 
+#: features of the motion detector's calibrated score (MotionConfig.score_weights has one more: the bias)
+N_SCORE_FEATURES = 5
 #: the repository's configs/detector.yaml (may be absent in an installed package)
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "detector.yaml"
 
@@ -32,10 +35,14 @@ def _f(default, lo=None, hi=None, choices=None, odd=False):
 class MotionConfig:
     """Weight-free motion detector (companion.detectors.motion). Pixels are full-resolution.
 
-    The defaults are the moving-camera profile (gap 12, refine_iters 2, background_rate 0.25),
-    better than the plain frame difference (``PLAIN_FRAME_DIFFERENCE`` in companion.detectors.motion:
-    gap 2, no refinement, no background) on every shipped recording, with telemetry or image
-    camera motion (bench/RESULTS_motion_detector.md).
+    The defaults are the precision-first profile of issue 14, chosen on tune recordings (seeds
+    1000-1005, one per moving-camera preset; bench/RESULTS_motion_detector.md): the warped running
+    background gated by a 4-frame-gap difference, size limits from the geometry (0.35-14 m),
+    temporal persistence (3 of 5 frames, >= 0.5 px/frame of travel), the short track's median
+    size, blobs below 0.3 calibrated score dropped (MOTA >= 0 on the tune recordings end to end),
+    and the calibrated score (logistic weights fitted with bench/bench_motion_detector.py
+    --calibrate on the tune recordings). ``MOVING_CAMERA_PROFILE`` (issue 17's defaults: gap 12,
+    every blob reported) and ``PLAIN_FRAME_DIFFERENCE`` are in companion.detectors.motion.
 
     scale           work at this fraction of the image size (0.5 = half; lower is faster and
                     misses smaller objects)
@@ -82,11 +89,33 @@ class MotionConfig:
     min_score       blobs scoring below are dropped
     max_detections  keep the best this many per frame
     class_id        class reported for every detection
+    confirm_hits    temporal persistence (companion.detectors.persistence): a blob is reported only
+                    when its short internal track was seen in >= confirm_hits of its last
+                    confirm_window frames (1 = off: every blob is reported)
+    confirm_window  see confirm_hits
+    min_travel_px   ... and its centre, carried by the camera motion, moved >= this many px per
+                    frame on average since it was first seen (full resolution): residual motion
+                    the camera motion explains (parallax, misregistration) stays in place
+    match_iou       IoU of a blob with a short track's predicted box to continue it
+    velocity_gain   β of the short track's velocity update v ← (1 - β) v + β step
+    max_misses      a short track is dropped after this many frames in a row without a blob
+    size_frames     a confirmed blob is reported centred where it is, with the median width and
+                    height of its short track's last size_frames blobs (1 = the blob's own box)
+    min_width_m     size limits from the camera geometry (with a pose and a camera model): the
+    max_width_m     bottom edge of a blob's box, back-projected to the flat ground height_agl below
+                    the camera, must be this wide (metres; a pedestrian ~0.5, a bus ~12 seen
+                    side-on, ~3 end-on); blobs outside are not objects (speckle, bad warps)
+    score_weights   the reported score is the probability that a confirmed blob is a true
+                    detection (a moving object, IoU >= 0.5): σ(w₀ + Σ wᵢ φᵢ) over the features φ =
+                    (raw score, hits / confirm_window, log(1 + travel px/frame), size deviation
+                    |log(w / w_median)| + |log(h / h_median)|, log10(area px²)), a logistic fit on
+                    tune recordings (bench/bench_motion_detector.py --calibrate); () = the raw score
+    min_confirmed_score  confirmed blobs scoring (calibrated) below this are not reported
     """
 
     scale: float = _f(0.5, 0.05, 1.0)
     frames: int = _f(3, choices=(2, 3))
-    gap: int = _f(12, 1, 30)
+    gap: int = _f(4, 1, 30)
     refine_iters: int = _f(2, 0, 10)
     refine_max_px: float = _f(12.0, 0.0, None)
     tolerance: int = _f(0, 0, 5)
@@ -107,9 +136,30 @@ class MotionConfig:
     min_score: float = _f(0.05, 0.0, 1.0)
     max_detections: int = _f(200, 1, None)
     class_id: int = _f(0, 0, None)
+    confirm_hits: int = _f(3, 1, 30)
+    confirm_window: int = _f(5, 1, 30)
+    min_travel_px: float = _f(0.5, 0.0, None)
+    match_iou: float = _f(0.2, 0.0, 1.0)
+    velocity_gain: float = _f(0.5, 0.0, 1.0)
+    max_misses: int = _f(2, 0, 30)
+    size_frames: int = _f(5, 1, 30)
+    min_width_m: float = _f(0.35, 0.0, None)
+    max_width_m: float = _f(14.0, 0.0, None)
+    score_weights: tuple = _f((-8.2998, 5.1751, 3.2954, 1.5003, -3.0797, -0.3645))
+    min_confirmed_score: float = _f(0.3, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         _validate_instance(self, "MotionConfig", "motion")
+        object.__setattr__(self, "score_weights", tuple(self.score_weights))   # YAML list → tuple (comparable)
+        if self.confirm_hits > self.confirm_window:
+            raise ConfigError(f"motion.confirm_hits ({self.confirm_hits}) must be <= motion.confirm_window "
+                              f"({self.confirm_window}): no blob could ever be confirmed")
+        if self.min_width_m > self.max_width_m:
+            raise ConfigError(f"motion.min_width_m ({self.min_width_m}) must be <= motion.max_width_m ({self.max_width_m})")
+        if self.score_weights and (len(self.score_weights) != N_SCORE_FEATURES + 1 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in self.score_weights)):
+            raise ConfigError(f"motion.score_weights must be empty or {N_SCORE_FEATURES + 1} finite numbers "
+                              f"(bias first), got {self.score_weights!r}")
 
 
 #: ONNX output layouts (companion.detectors.onnx documents each)

@@ -26,6 +26,24 @@ Per frame t (work scale s, e.g. 1/2; ``H`` = camera_motion, previous → current
    full resolution (less the blur radius, by which the blur widened it), score ``(1 - exp(-c / score_contrast)) (1 - exp(-A / score_area))`` with
    ``c`` = mean difference in the blob / τ and ``A`` the full-resolution area.
 
+9. size limits (with a ``pose`` holding height_agl and a camera model): the bottom edge of a
+   blob's box, back-projected to the flat ground, must be ``min_width_m`` … ``max_width_m`` wide;
+10. temporal persistence (``confirm_hits`` > 1; :mod:`companion.detectors.persistence`): a blob is
+   reported only when its short internal track was seen in k of its last n frames and travels
+   (``min_travel_px`` per frame once the camera motion is removed): residual motion explained by
+   the camera motion — parallax of tall static objects against the ground-plane homography,
+   misregistration along edges — flickers in place and is not confirmed; the box is the blob's
+   centre with the short track's median size;
+11. score: with ``score_weights`` the probability that the blob is a true detection,
+   σ(w₀ + w·φ) over φ = (raw score, hits / n, log(1 + travel), size deviation, log10 area),
+   fitted on tune recordings (bench/bench_motion_detector.py --calibrate; a tracker threshold on
+   it is a threshold on precision); blobs below ``min_confirmed_score`` are not reported.
+
+What it sees: objects that move on the ground. A parked car, a standing person, anything still
+is background (stationary objects need a learned detector, ``onnx:``). The homography of the
+ground plane (telemetry, image or fused) leaves tall static structures with residual parallax;
+steps 10 (no travel) and 9 (no plausible footprint) are what keep it out of the reports.
+
 The first frame (two frames in three-frame mode) gives no detections, as does the frame after a
 reset: a change of resolution, a corrupt frame or an invalid homography resets the history
 (counted in ``stats``). Without ``camera_motion`` the previous frame is used unwarped, so a
@@ -41,24 +59,25 @@ import cv2
 import numpy as np
 
 from companion.detectors.base import Detector, FrameLike, register_detector
-from companion.detectors.config import DetectorConfig, MotionConfig
+from companion.detectors.config import N_SCORE_FEATURES, DetectorConfig, MotionConfig
+from companion.detectors.persistence import Persistence
 from companion.sources.base import Frame
-from dmtrack.geometry.camera import CameraModel
+from dmtrack.geometry.camera import CameraModel, intersect_ground
 from dmtrack.types import Detections
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MotionDetector", "MotionStats", "MOVING_CAMERA_PROFILE", "PLAIN_FRAME_DIFFERENCE"]
+__all__ = ["MotionDetector", "MotionStats", "MOVING_CAMERA_PROFILE", "PLAIN_FRAME_DIFFERENCE", "NO_CONFIRMATION"]
 
-#: The moving-camera profile for UAV video (chosen on recordings generated with seeds other than the
-#: ones reported; bench/bench_motion_detector.py): a 12-frame gap, residual alignment on top of the
-#: telemetry homography, and the warped running background for whole silhouettes. MotionConfig's
-#: defaults since it beat the plain difference on every shipped recording, with telemetry or image
-#: camera motion (bench/RESULTS_motion_detector.md); with it the detector aligns frames itself (so
-#: it still finds objects without camera_motion).
-MOVING_CAMERA_PROFILE = {"gap": 12, "refine_iters": 2, "background_rate": 0.25}
-#: The plain three-frame difference at a 2-frame gap (the default before): ``MotionConfig(**PLAIN_FRAME_DIFFERENCE)``
-PLAIN_FRAME_DIFFERENCE = {"gap": 2, "refine_iters": 0, "background_rate": 0.0}
+#: persistence, size limits and the calibrated score off: every blob as found (the profiles below)
+NO_CONFIRMATION = {"confirm_hits": 1, "size_frames": 1, "min_width_m": 0.0, "max_width_m": 1000.0,
+                   "score_weights": (), "min_confirmed_score": 0.0}
+#: The moving-camera profile of issue 17 (MotionConfig's defaults before issue 14's precision
+#: stages): a 12-frame gap, residual alignment on top of the homography, the warped running
+#: background for whole silhouettes, every blob reported (bench/RESULTS_motion_detector.md).
+MOVING_CAMERA_PROFILE = {"gap": 12, "refine_iters": 2, "background_rate": 0.25, **NO_CONFIRMATION}
+#: The plain three-frame difference at a 2-frame gap (the default before issue 17)
+PLAIN_FRAME_DIFFERENCE = {"gap": 2, "refine_iters": 0, "background_rate": 0.0, **NO_CONFIRMATION}
 
 
 @dataclass
@@ -67,6 +86,8 @@ class MotionStats:
     bad_frames (not a uint8 image); bad_motion (camera_motion not a finite invertible 3x3)."""
 
     frames: int = 0
+    candidates: int = 0
+    size_rejected: int = 0
     resets: int = 0
     bad_frames: int = 0
     bad_motion: int = 0
@@ -83,14 +104,17 @@ class MotionDetector(Detector):
     """
 
     name = "motion"
+    uses_pose = True      # the pipeline passes the frame's pose (size limits from the geometry)
 
     def __init__(self, config: MotionConfig | None = None, camera: CameraModel | None = None) -> None:
         self.config = config or MotionConfig()
         self.camera = camera if camera is not None and camera.has_distortion else None
+        self._geom_camera = camera        # intrinsics and mount for the size limits (any camera)
         self.pixels = "undistorted" if self.camera is not None else "image"
         self.class_names = {self.config.class_id: "moving"}
         self.stats = MotionStats()
         self.threshold = float("nan")
+        self.features = np.zeros((0, N_SCORE_FEATURES))   # of the last reported detections (with persistence)
         c = self.config
         self._open_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.morph_open,) * 2) if c.morph_open > 1 else None
         self._close_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.morph_close,) * 2) if c.morph_close > 1 else None
@@ -108,6 +132,9 @@ class MotionDetector(Detector):
         self._ring: deque = deque(maxlen=self._history_len())
         self._bg = None           # (hs, ws) float32 background warped into the current frame
         self._cur_lo = None
+        c = self.config
+        self._persist = (Persistence(c.confirm_hits, c.confirm_window, c.min_travel_px, c.match_iou,
+                                     c.velocity_gain, c.max_misses, c.size_frames) if c.confirm_hits > 1 else None)
 
     def _history_len(self) -> int:
         return self.config.gap * (2 if self.config.frames == 3 else 1)
@@ -229,8 +256,62 @@ class MotionDetector(Detector):
         lo = cv2.erode(ref, self._tol_k)
         return cv2.max(cv2.subtract(cur, hi), cv2.subtract(lo, cur))
 
-    def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None) -> Detections:
-        """Moving blobs in this frame (see the module docstring); xyxy in full-resolution pixels."""
+    def detect(self, frame: FrameLike, camera_motion: np.ndarray | None = None, pose=None) -> Detections:
+        """Moving blobs in this frame (see the module docstring); xyxy in full-resolution pixels.
+        ``pose`` (a CameraPose at the exposure, with height_agl; optional) enables the size limits."""
+        self._H_full = None
+        blobs = self._detect_blobs(frame, camera_motion)
+        if len(blobs) and pose is not None and self._geom_camera is not None:
+            ok = self._plausible_size(blobs.xyxy, pose)
+            self.stats.size_rejected += int((~ok).sum())
+            blobs = blobs.subset(ok) if not ok.all() else blobs
+        if self._persist is None:
+            return blobs
+        conf = self._persist.update(blobs.xyxy, self._H_full)
+        self.stats.candidates += len(blobs)
+        if conf.index.size == 0:
+            self.features = np.zeros((0, N_SCORE_FEATURES))
+            return Detections.empty()
+        i = conf.index
+        boxes = conf.boxes
+        wh = np.clip(boxes[:, 2:] - boxes[:, :2], 1.0, None)
+        # (K, 5) the calibrated score's features (MotionConfig.score_weights)
+        self.features = np.column_stack([blobs.scores[i], conf.hits / self.config.confirm_window,
+                                         np.log1p(conf.travel), conf.size_dev, np.log10(wh[:, 0] * wh[:, 1])])
+        score = self._calibrated(self.features, blobs.scores[i])
+        order = np.argsort(-score, kind="stable")
+        keep = order[score[order] >= self.config.min_confirmed_score]
+        self.features = self.features[keep]
+        return Detections(boxes[keep], score[keep], blobs.classes[i][keep])
+
+    def _plausible_size(self, xyxy: np.ndarray, pose) -> np.ndarray:
+        """(M,) bool: the box's bottom edge, back-projected to the flat ground (height_agl below
+        the camera), is between min_width_m and max_width_m wide; True where the geometry is
+        unknown (no height, ray above the horizon)."""
+        c = self.config
+        h_agl = getattr(pose, "height_agl", None)
+        if not h_agl or h_agl <= 0:
+            return np.ones(len(xyxy), bool)
+        cam = self._geom_camera
+        w, h = self._shape[1], self._shape[0]
+        K = np.diag([w / cam.width, h / cam.height, 1.0]) @ cam.K
+        R = pose.camera_rotation(cam)
+        px = np.concatenate([xyxy[:, [0, 3]], xyxy[:, [2, 3]]])              # (2M, 2) bottom corners
+        g = intersect_ground(K, px, np.zeros(3), R, ground_down=float(h_agl))  # (2M, 3)
+        m = len(xyxy)
+        width_m = np.linalg.norm(g[:m, :2] - g[m:, :2], axis=1)
+        return ~np.isfinite(width_m) | ((width_m >= c.min_width_m) & (width_m <= c.max_width_m))
+
+    def _calibrated(self, features: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        """σ(w₀ + features · w) (MotionConfig.score_weights), or the raw score without weights."""
+        w = self.config.score_weights
+        if not w:
+            return raw
+        return 1.0 / (1.0 + np.exp(-(w[0] + features @ np.asarray(w[1:], float))))
+
+    def _detect_blobs(self, frame: FrameLike, camera_motion: np.ndarray | None) -> Detections:
+        """Steps 1-8: the blobs of this frame; sets self._H_full (the refined camera motion,
+        full-resolution pixels, None = identity or unknown)."""
         self.stats.frames += 1
         self._cur_lo = None
         gray = self._gray(frame)
@@ -262,6 +343,7 @@ class MotionDetector(Detector):
                 ref_lo = last[3] = last[3] if last[3] is not None else cv2.pyrDown(last[0])
             Hs = self._refine_lo(cur, ref_lo, Hs)
         if Hs is not None:
+            self._H_full = self._Sinv @ Hs @ self._S
             for e in self._ring:          # chain: H_{i→t} = H_{t-1→t} H_{i→t-1}
                 e[2] = Hs if e[2] is None else Hs @ e[2]
         if self.config.background_rate > 0:
