@@ -6,8 +6,10 @@ autopilot and the ground station on one UDP socket on 127.0.0.1 (the Autopilot h
 test_companion_live.py): it replays the demo's flight.tlog in real time, whose SYSTEM_TIME says
 2026-01-01 — an autopilot clock that disagrees with this computer's, as a log played back as a
 live link does — and sends MAV_CMD_REQUEST_MESSAGE(CAMERA_INFORMATION), a TRACK_POINT on a track
-of the companion's track list, then SIGINT. The recording is the package demo (hover: a still
-camera, so the default motion detector finds the moving cars).
+of the companion's track list, then SIGINT. The video is the package demo's (an orbit) played three times in one
+file: the default motion detector is precision-first (companion/detectors/motion.py: k-of-n
+persistence, calibrated score) and confirms few cars in one 6.7-s pass, so one pass could end
+before the test has watched a track for three track lists.
 
 MAVLink behaviour relied on: the camera protocol's MAV_CMD_REQUEST_MESSAGE answered by the
 requested message and a COMMAND_ACK (mavlink/mavlink common.xml, MAV_CMD_REQUEST_MESSAGE: "The
@@ -19,7 +21,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -30,6 +31,7 @@ from test_companion_live import (  # noqa: I001 - helpers of the sibling live te
     GCS, STARTUP_S, Autopilot, is_type, pick_track, read_tlog, stop, without_gcs_commands)
 from net_helpers import free_port  # noqa: E402 - tests/, on sys.path through the root conftest
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+import av  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 REC = ROOT / "companion" / "data" / "demo"   # an orbit (sitl_tests/recordings/MAKE.md): the default detector finds its cars
@@ -47,9 +49,30 @@ def request_camera_information(ap: Autopilot):
     return None
 
 
+def repeat_mp4(src: Path, dst: Path, times: int) -> None:
+    """``src``'s video stream ``times`` over in one plain mp4 (remuxed, time stamps continued;
+    no metadata copied, so no creation_time)."""
+    with av.open(str(src)) as inp:
+        pts = [p.pts for p in inp.demux(inp.streams.video[0]) if p.pts is not None]
+    span = max(pts) + (sorted(pts)[1] - sorted(pts)[0])   # one pass, plus one frame's duration
+    with av.open(str(dst), "w") as out:
+        s_out = None
+        for k in range(times):
+            with av.open(str(src)) as inp:
+                s_in = inp.streams.video[0]
+                s_out = s_out or out.add_stream_from_template(s_in)
+                for p in inp.demux(s_in):
+                    if p.dts is None:   # the demuxer's end-of-stream flush packet
+                        continue
+                    p.pts += k * span
+                    p.dts += k * span
+                    p.stream = s_out
+                    out.mux(p)
+
+
 def test_plain_mp4_runs_live_with_no_other_option(tmp_path):
     video = tmp_path / "plain.mp4"
-    shutil.copy(REC / "video.mp4", video)
+    repeat_mp4(REC / "video.mp4", video, 3)
     port = free_port()
     ap = Autopilot(read_tlog(REC / "flight.tlog", skip=without_gcs_commands), ("127.0.0.1", port))
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
