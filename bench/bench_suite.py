@@ -3,10 +3,17 @@
     python bench/make_suite.py --split test && python bench/bench_suite.py --split test
     python bench/bench_suite.py --split tune --trackers dmtrack,rf-bytetrack     # while choosing defaults
     python bench/bench_suite.py --suite DIR --json out.json --sequences 00_city_drift_clean_30fps_video
+    python bench/bench_suite.py --split test --trackers dmtrack,dmtrack-tel,dmtrack-tel-lookahead,rf-bytetrack
 
 Every tracker gets the same detections (the recording's det.txt, all rows, the tracker's own score
-thresholds), its frame rate from meta.json and no camera motion (the peers have none; dmtrack's
-telemetry / image CMC are scored elsewhere). Trackers (bench/peers.py): dmtrack default,
+thresholds), its frame rate from meta.json and no camera motion (the peers have none), except the
+telemetry rows: ``dmtrack-tel`` is the real command
+``dmtrack track det.txt --out RES --frame-rate FPS --tlog flight.tlog --camera camera.yaml
+--frame-times frames.csv --latency auto`` (companion.cli.main in this process; latency estimated
+online from the detections as the app does, 0 s until adopted; camera.yaml has no latency_s) and
+``dmtrack-tel-lookahead`` the same with ``--latency lookahead`` (estimated over the whole recording
+first: a best case beside it, never the generator's true delay). Their CPU ms/frame is the whole
+command (reading, latency estimate, CMC, tracking, writing). Trackers (bench/peers.py): dmtrack default,
 dmtrack ``--motion kalman --assoc iou``, Roboflow trackers ByteTrackTracker() defaults, boxmot
 ByteTrack and BoT-SORT (no ReID, no CMC). Results go to bench/out/suite_results/<split>/<tracker>/
 <seq>.txt and are scored with TrackEval through ``dmtrack.eval`` (HOTA, MOTA, IDF1 in %, IDSW a count;
@@ -34,7 +41,14 @@ import peers  # noqa: E402
 from dmtrack.splits import recording_split  # noqa: E402
 
 DEFAULT_TRACKERS = ("dmtrack", "dmtrack-kf-iou", "rf-bytetrack", "boxmot-bytetrack", "boxmot-botsort")
+#: telemetry rows: extra `dmtrack track` arguments after the tlog / camera / frame times of the recording
+TELEMETRY = {
+    "dmtrack-tel": ["--cmc", "auto", "--latency", "auto"],
+    "dmtrack-tel-lookahead": ["--cmc", "auto", "--latency", "lookahead"],
+}
 LABEL = {
+    "dmtrack-tel": "dmtrack `--tlog --camera --frame-times --latency auto` (online latency)",
+    "dmtrack-tel-lookahead": "dmtrack `... --latency lookahead` (whole-recording latency, best case)",
     "dmtrack": "dmtrack default",
     "dmtrack-kf-iou": "dmtrack `--motion kalman --assoc iou`",
     "rf-bytetrack": "Roboflow trackers `ByteTrackTracker()`",
@@ -80,11 +94,40 @@ def run_all(trackers: list[str], suite: list[SuiteSeq], res_dir: Path) -> dict[t
     cpu = {}
     for t in trackers:
         for s in suite:
-            _, cpu_ms, rows = bt.run_once(t, s.seq)
-            bt.write_mot_result(res_dir / t / f"{s.seq.name}.txt", rows)
+            if t in TELEMETRY:
+                cpu_ms = run_cli(s, TELEMETRY[t], res_dir / t / f"{s.seq.name}.txt")
+            else:
+                _, cpu_ms, rows = bt.run_once(t, s.seq)
+                bt.write_mot_result(res_dir / t / f"{s.seq.name}.txt", rows)
             cpu[(t, s.seq.name)] = cpu_ms
             print(f"  {t:17s} {s.seq.name:40s} cpu {cpu_ms:7.2f} ms/frame", file=sys.stderr, flush=True)
     return cpu
+
+
+def run_cli(s: SuiteSeq, extra: list[str], res: Path) -> float:
+    """``dmtrack track`` on the recording with its tlog, camera.yaml and frames.csv plus ``extra``
+    (companion.cli.main, in this process); -> CPU ms/frame of the whole command."""
+    import contextlib
+    import io
+    import time
+
+    from companion.cli.main import main as dmtrack_main
+
+    d = s.seq.det_path.parent
+    argv = ["track", str(d / "det.txt"), "--out", str(res), "--frame-rate", str(s.seq.frame_rate),
+            "--tlog", str(d / "flight.tlog"), "--camera", str(d / "camera.yaml"), "--frame-times", str(d / "frames.csv"),
+            *extra]
+    res.parent.mkdir(parents=True, exist_ok=True)
+    c0 = time.process_time()
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        rc = dmtrack_main(argv)
+    cpu = time.process_time() - c0
+    if rc != 0:
+        raise SystemExit(f"dmtrack {' '.join(argv)} failed ({rc}): {err.getvalue()[-2000:]}")
+    lat = [ln.strip() for ln in err.getvalue().splitlines() if "capture latency:" in ln]
+    if lat:
+        print(f"  {s.seq.name}: {lat[-1][:160]}", file=sys.stderr)
+    return 1000.0 * cpu / s.seq.frames
 
 
 def group_scores(trackers: list[str], suite: list[SuiteSeq], res_dir: Path) -> dict:
@@ -132,19 +175,50 @@ def tables(trackers: list[str], suite: list[SuiteSeq], scores: dict, cpu: dict) 
         n = s.seq.name
         lines.append(f"| {n} | {s.seq.dets_per_frame:.0f} | " + " | ".join(
             f"{scores[t][n]['HOTA']:.1f} / {scores[t][n]['IDF1']:.1f}" for t in trackers) + " |")
+    lines += deltas(trackers, suite, scores)
     return "\n".join(lines)
+
+
+def deltas(trackers: list[str], suite: list[SuiteSeq], scores: dict, base: str = "rf-bytetrack") -> list[str]:
+    """The targets' differences: every dmtrack row against ``base`` (all, per detector model), and
+    each telemetry row against its own ``--cmc none`` (the "dmtrack" row) per preset."""
+    if base not in trackers:
+        return []
+    models = sorted({s.detector for s in suite})
+    presets = sorted({s.preset for s in suite})
+    out = ["", f"Against {LABEL[base]} (Δ HOTA / Δ IDF1):", "",
+           "| tracker | all | " + " | ".join(models) + " |", "| --- | ---: | " + " | ".join("---:" for _ in models) + " |"]
+    for t in trackers:
+        if t.startswith("dmtrack"):
+            d = [" {:+.1f} / {:+.1f}".format(scores[t][g]["HOTA"] - scores[base][g]["HOTA"],
+                                              scores[t][g]["IDF1"] - scores[base][g]["IDF1"])
+                 for g in ["all", *(f"det:{m}" for m in models)]]
+            out.append(f"| {LABEL.get(t, t)} |" + " |".join(d) + " |")
+    tel = [t for t in trackers if t in TELEMETRY]
+    if tel and "dmtrack" in trackers:
+        out += ["", "Telemetry rows against the same tracker with `--cmc none` (Δ HOTA per preset):", "",
+                "| tracker | " + " | ".join(presets) + " | presets better |",
+                "| --- | " + " | ".join("---:" for _ in presets) + " | ---: |"]
+        for t in tel:
+            d = [scores[t][f"preset:{p}"]["HOTA"] - scores["dmtrack"][f"preset:{p}"]["HOTA"] for p in presets]
+            out.append(f"| {LABEL.get(t, t)} | " + " | ".join(f"{x:+.1f}" for x in d)
+                       + f" | {sum(x > 0 for x in d)} / {len(d)} |")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--split", choices=("test", "tune"), default="test")
     p.add_argument("--suite", help="folder of recordings (default bench/out/suite_<split>)")
-    p.add_argument("--trackers", default=",".join(DEFAULT_TRACKERS), help=f"comma-separated; valid: {', '.join(peers.TRACKERS)}")
+    p.add_argument("--trackers", default=",".join(DEFAULT_TRACKERS),
+                   help=f"comma-separated; valid: {', '.join([*peers.TRACKERS, *TELEMETRY])}")
     p.add_argument("--sequences", help="comma-separated folder names (default: all)")
     p.add_argument("--json", help="write the scores and ms/frame here")
     a = p.parse_args(argv)
     notes: list[str] = []
-    runnable = peers.runnable(a.trackers, p.error, notes)
+    names = [n.strip() for n in a.trackers.split(",") if n.strip()]
+    peer_ok = set(peers.runnable(",".join(n for n in names if n not in TELEMETRY), p.error, notes))
+    runnable = [n for n in names if n in TELEMETRY or n in peer_ok]
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
     folder = Path(a.suite) if a.suite else BENCH / "out" / f"suite_{a.split}"
@@ -152,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     res_dir = BENCH / "out" / "suite_results" / a.split
     cpu = run_all(runnable, suite, res_dir)
     scores = group_scores(runnable, suite, res_dir)
-    print(f"# Suite, split {a.split}: {len(suite)} sequences in {folder}, det.txt only, no CMC\n")
+    print(f"# Suite, split {a.split}: {len(suite)} sequences in {folder}, det.txt only, no CMC"
+          + (" (telemetry rows: tlog + camera.yaml + frames.csv)" if any(t in TELEMETRY for t in runnable) else "") + "\n")
     print(f"machine: {bt.machine()}\npeers: {bt.versions()}\nscored with: TrackEval 1.3.0 metrics through "
           f"dmtrack.eval (MOT17 gt conventions, sequences combined by combine_sequences)\n")
     print(tables(runnable, suite, scores, cpu))

@@ -9,11 +9,14 @@ frame stamps (frames.csv) and/or a video. Per frame::
                    motion (telemetry | image | none, counted), lens in, tracker.update, lens out —
                    the same steps as dmtrack-companion
 
-The capture latency (exposure = t_k − latency_s, DESIGN.md §2 "Time") is resolved once before the
-tracking pass (:func:`resolve_latency`): a given value, camera.yaml's ``latency_s``, or estimated by
-:class:`dmtrack.geometry.latency.LatencyEstimator` — from the video (image path, one decoding pass)
-when one is given, else from the detections themselves. An unobservable estimate (hover) falls back
-to camera.yaml's value, else 0, with a warning.
+The capture latency (exposure = t_k − latency_s, DESIGN.md §2 "Time"): a given value or camera.yaml's
+``latency_s``; else (``latency='auto'``) estimated by :class:`dmtrack.geometry.latency.LatencyEstimator`
+— from the video (image path) when one is given, else from the detections themselves — **online**,
+as dmtrack-companion does it (:class:`OnlineLatency`): frame k feeds the estimator before it is
+tracked, frames before the estimate is adopted use 0 s (the fused source registers the images
+unguided meanwhile), nothing looks at a later frame. ``latency='lookahead'`` instead resolves it
+once before the tracking pass over the whole recording (:func:`resolve_latency`; an unobservable
+estimate falls back to camera.yaml's value, else 0, with a warning): a best case no live system has.
 """
 from __future__ import annotations
 
@@ -25,7 +28,13 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["LatencyChoice", "OfflineError", "resolve_latency", "estimate_latency", "track_offline", "frame_rate_of"]
+__all__ = ["LatencyChoice", "OfflineError", "OnlineLatency", "resolve_latency", "estimate_latency", "track_offline",
+           "frame_rate_of"]
+
+#: the app's adoption rule (companion/app.py ``_adopt_latency``): pairs before an online estimate is used,
+#: and how often (in pairs added) it is looked at
+ONLINE_MIN_PAIRS = 60
+ONLINE_CHECK_EVERY = 8
 
 
 class OfflineError(RuntimeError):
@@ -108,8 +117,9 @@ def estimate_latency(provider, camera, *, table=None, num_frames: int = 0, frame
 
 
 def resolve_latency(latency, camera, provider, **estimate_kw) -> LatencyChoice:
-    """``latency``: a number (seconds), 'auto', or None (camera.yaml's latency_s, else auto)."""
-    if latency is not None and latency != "auto":
+    """``latency``: a number (seconds), 'auto' / 'lookahead' (estimated over the whole recording
+    here), or None (camera.yaml's latency_s, else estimated)."""
+    if latency is not None and latency not in ("auto", "lookahead"):
         return LatencyChoice(float(latency), "--latency")
     if latency is None and camera.latency_s is not None:
         return LatencyChoice(float(camera.latency_s), "camera.yaml")
@@ -127,6 +137,67 @@ def resolve_latency(latency, camera, provider, **estimate_kw) -> LatencyChoice:
     log.warning("capture latency: the estimate is unobservable (%s) and camera.yaml has no latency_s; assumed 0 s",
                 e.reason)
     return LatencyChoice(0.0, "assumed 0 (estimate unobservable, no latency_s in camera.yaml)", e, seconds, n)
+
+
+class OnlineLatency:
+    """The capture latency estimated while tracking, as dmtrack-companion does it (companion/app.py
+    ``_update_latency`` / ``_adopt_latency``; the same rule, applied to saved frames).
+
+    Frame k goes to the LatencyEstimator (its grey image with ``use_images``, else its detections)
+    before frame k is tracked: only frames 1..k are used. Every ``ONLINE_CHECK_EVERY`` pairs, from
+    ``ONLINE_MIN_PAIRS`` pairs on, the estimate's value (observable, or provisional when camera.yaml
+    has no latency_s) is adopted by the pipeline (``FramePipeline.set_latency``) when it differs from
+    the one in use by more than its standard error. Until then the pipeline runs with 0 s and the
+    fused auto source without its telemetry prior (``latency_known`` False). The app hands a frame
+    over once the telemetry is 20 ms newer than it; offline the whole tlog is loaded, which is the
+    same for the poses at t − δ, δ ≥ 0, that the estimator reads.
+    """
+
+    def __init__(self, provider, camera, pipeline, *, use_images: bool, config=None, image_config=None) -> None:
+        from dmtrack.geometry.latency import LatencyConfig, LatencyEstimator
+
+        self.estimator = LatencyEstimator(provider, camera, config or LatencyConfig(), image_config=image_config)
+        self.camera, self.pipeline, self.use_images = camera, pipeline, use_images
+        self.adopted_at: int | None = None      # frame of the first adoption
+        self.changes = 0                        # adoptions (the first and every change)
+        self.frames = 0
+        self.seconds = 0.0
+        pipeline.set_latency(0.0)
+        if hasattr(pipeline.cmc, "latency_known"):
+            pipeline.cmc.latency_known = False
+
+    def feed(self, frame: int, t: float | None, gray=None, dets=None) -> None:
+        """Frame ``frame`` at stamp ``t`` (None: not measured, skipped) before it is tracked."""
+        if t is None or (self.use_images and gray is None):
+            return
+        t0 = time.perf_counter()
+        est = self.estimator
+        added = est.add_frame(t, gray) if self.use_images else est.add_detections(t, dets.xyxy, dets.scores)
+        self.frames += 1
+        if added and est.pairs_added % ONLINE_CHECK_EVERY == 0:
+            self._adopt(frame)
+        self.seconds += time.perf_counter() - t0
+
+    def _adopt(self, frame: int) -> None:
+        e = self.estimator.estimate
+        value = e.provisional_s if (e.observable or self.camera.latency_s is None) else None
+        if e.n < ONLINE_MIN_PAIRS or value is None:
+            return
+        if self.adopted_at is not None and abs(value - self.pipeline.latency_s) < max(1e-3, e.stderr_s):
+            return
+        if self.adopted_at is None:
+            self.adopted_at = frame
+        self.changes += 1
+        log.info("frame %d: capture latency %.1f ms (online, %s%s)", frame, 1000 * value,
+                 "" if e.observable else "provisional, ", e.describe())
+        self.pipeline.set_latency(float(value))
+
+    def choice(self) -> LatencyChoice:
+        """What was used by the end of the pass (the value in use at the last frame)."""
+        kind = "video" if self.use_images else "detections"
+        where = (f"online ({kind}), adopted at frame {self.adopted_at}, {self.changes} change(s); 0 s before"
+                 if self.adopted_at is not None else f"online ({kind}), never adopted: 0 s throughout")
+        return LatencyChoice(float(self.pipeline.latency_s), where, self.estimator.estimate, self.seconds, self.frames)
 
 
 @dataclass
@@ -158,7 +229,9 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
     provider    pose provider (``provider(t) -> CameraPose | None``), needed by telemetry/auto
     frame_times (N,) UNIX s of frames 1..N, or None (then from the video's PTS)
     video       path of the video (image CMC, auto fallback, latency from the images)
-    latency     seconds | 'auto' | None: see resolve_latency (ignored when no telemetry is used)
+    latency     seconds | 'auto' (estimated online, OnlineLatency) | 'lookahead' (estimated over the whole
+                recording first, resolve_latency) | None (camera.yaml's latency_s, else 'auto');
+                ignored when no telemetry is used
     progress    optional callable(frame) per frame
     """
     from dmtrack.geometry.cmc import make_cmc_source
@@ -168,17 +241,19 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
     started = time.perf_counter()
     summary = OfflineSummary(cmc_name=cmc_name)
     uses_telemetry = cmc_name in ("telemetry", "auto") and provider is not None
-    if uses_telemetry:
+    online = uses_telemetry and (latency == "auto" or (latency is None and camera.latency_s is None))
+    if uses_telemetry and not online:
         summary.latency = resolve_latency(
             latency, camera, provider, table=table, num_frames=num_frames, frame_times=frame_times, video=video,
             video_start=video_start, config=latency_config, image_config=image_config)
     poses = PoseOnce(provider) if uses_telemetry else None
-    cmc = make_cmc_source(cmc_name, pose_provider=poses, camera=camera,
-                          latency_s=summary.latency.value_s if summary.latency else None, image_config=image_config)
-    pipeline = FramePipeline(tracker, camera, cmc, poses=poses,
-                             latency_s=summary.latency.value_s if summary.latency else 0.0)
+    value_s = summary.latency.value_s if summary.latency else (0.0 if online else None)
+    cmc = make_cmc_source(cmc_name, pose_provider=poses, camera=camera, latency_s=value_s, image_config=image_config)
+    pipeline = FramePipeline(tracker, camera, cmc, poses=poses, latency_s=value_s or 0.0)
+    online = OnlineLatency(provider, camera, pipeline, use_images=video is not None, config=latency_config,
+                           image_config=image_config) if online else None
     src = None
-    need_gray = video is not None and cmc_name in ("image", "auto")
+    need_gray = video is not None and (cmc_name in ("image", "auto") or online is not None)
     if video is not None:
         src = _video_source(video, frame_times, video_start)
         summary.time_source = src.time_source
@@ -205,6 +280,8 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
             if t is None and src is not None and pending is None and frame_times is None:
                 raise OfflineError(f"{video}: the video ended at frame {src.stats.frames} but the detections go on "
                                    f"to frame {num_frames}; give --frame-times FRAMES.csv")
+            if online is not None:
+                online.feed(frame, t, gray=gray, dets=dets)
             # a frame the video lacks (corrupt) has no time: no compensation, the tracks coast
             result = pipeline.step(frame, t, gray=gray, detections=dets)
             writer.write_frame(frame, [result.displayed(tr) for tr in result.tracks])
@@ -224,6 +301,8 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
     summary.tracker_ms_per_frame = 1000 * trk_s / n
     summary.decode_ms_per_frame = 1000 * dec_s / n
     summary.wall_s = time.perf_counter() - started
+    if online is not None:
+        summary.latency = online.choice()
     if summary.latency is not None:
         log.info("capture latency used: %s", summary.latency.describe())
     return summary

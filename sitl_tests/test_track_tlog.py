@@ -32,8 +32,41 @@ def test_track_tlog_end_to_end(name, tmp_path, capsys):
 def test_auto_with_video_estimates_from_the_images(tmp_path, capsys):
     rec = REC / "aggressive_gimbal"
     assert _track(rec, tmp_path / "r.txt", "--video", str(rec / "video.mp4"), "--latency", "auto") == 0
+    assert "online (video)" in capsys.readouterr().err
+    assert _track(rec, tmp_path / "l.txt", "--video", str(rec / "video.mp4"), "--latency", "lookahead") == 0
     err = capsys.readouterr().err
     assert "estimated (video)" in err or "estimate unobservable" in err
+
+
+def _rows_upto(path: Path, last: int) -> list[str]:
+    return [ln for ln in path.read_text().splitlines() if int(ln.split(",")[0]) <= last]
+
+
+@pytest.mark.parametrize("mode", ["auto", "lookahead"])
+def test_latency_auto_never_looks_ahead(mode, tmp_path, capsys):
+    """``--latency auto`` estimates online (companion/offline.py OnlineLatency, the app's rule): the
+    tracks of frames 1..K are the same whether the recording goes on after K or not. The
+    whole-recording estimate (``lookahead``) uses later frames, so it changes them: the check can
+    tell the two apart. K is after the online adoption (frame ~18 on aggressive_gimbal, 80 ms). The
+    ByteTrack profile reports the Kalman posterior, which moves with the latency used."""
+    rec = REC / "aggressive_gimbal"
+    last = 60
+    cut = tmp_path / "det_cut.txt"
+    cut.write_text("".join(ln + "\n" for ln in (rec / "det.txt").read_text().splitlines()
+                           if ln.strip() and int(float(ln.split(",")[0])) <= last))
+    full, part = tmp_path / "full.txt", tmp_path / "part.txt"
+    profile = ["--config", str(Path(__file__).parents[1] / "configs" / "profiles" / "bytetrack.yaml")]
+    assert _track(rec, full, "--latency", mode, *profile) == 0
+    err = capsys.readouterr().err
+    assert main(["track", str(cut), "--out", str(part), "--tlog", str(rec / "flight.tlog"), "--camera",
+                 str(rec / "camera.yaml"), "--frame-times", str(rec / "frames.csv"), "--latency", mode, *profile]) == 0
+    capsys.readouterr()
+    same = _rows_upto(full, last) == _rows_upto(part, last)
+    if mode == "auto":
+        assert "online (detections), adopted at frame" in err, err
+        assert same
+    else:
+        assert not same
 
 
 def test_telemetry_cmc_not_worse_than_none_on_aggressive_gimbal(tmp_path, capsys):

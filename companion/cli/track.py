@@ -8,15 +8,17 @@ With camera-motion compensation (companion/offline.py; DESIGN.md §2):
 
     dmtrack track DETS --out RESULTS --tlog TLOG --camera CAMERA.yaml --frame-times FRAMES.csv
                   [--video VIDEO [--video-start UNIX_TIME]] [--cmc auto|telemetry|image|none]
-                  [--latency auto|SECONDS] [--frame-clock autopilot|receive]
+                  [--latency auto|lookahead|SECONDS] [--frame-clock autopilot|receive]
 
 Poses come from the tlog (mav.logs.load_tlog_store, mav.poses.StorePoseProvider); the homography
 per frame from the CMC source (dmtrack.geometry.cmc) goes to ``tracker.update(camera_motion=H)``.
 ``--cmc`` defaults to auto with a tlog (telemetry when fresh, image when not and a video is given,
 none otherwise), image with only a video, none otherwise. Without --frame-times, frame times are
 the video's PTS anchored at --video-start or the container's creation_time. ``--latency``: a value,
-or auto (estimated from the video when given, else from the detections); without it camera.yaml's
-latency_s, else auto.
+or auto (estimated from the video when given, else from the detections, online as dmtrack-companion
+does it: 0 s until the estimate is adopted, no look at later frames), or lookahead (the same
+estimate over the whole recording before tracking: a best case, for comparison); without it
+camera.yaml's latency_s, else auto.
 """
 from __future__ import annotations
 
@@ -67,20 +69,21 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="UNIX time of the video's first frame (frame times from PTS when there is no --frame-times)")
     g.add_argument("--cmc", choices=("auto", "telemetry", "image", "none"),
                    help="camera-motion source (default: auto with --tlog, image with only --video, else none)")
-    g.add_argument("--latency", type=_latency_arg, metavar="auto|SECONDS",
-                   help="capture latency: exposure = frame time - latency (default: camera.yaml latency_s, else auto)")
+    g.add_argument("--latency", type=_latency_arg, metavar="auto|lookahead|SECONDS",
+                   help="capture latency: exposure = frame time - latency; auto: estimated online as the app does, "
+                        "lookahead: estimated over the whole recording first (default: camera.yaml latency_s, else auto)")
     g.add_argument("--frame-clock", choices=("autopilot", "receive"), default="autopilot",
                    help="clock of the frame stamps: the autopilot's UNIX time (default) or the tlog's receive time")
     return p
 
 
 def _latency_arg(text: str):
-    if text == "auto":
-        return "auto"
+    if text in ("auto", "lookahead"):
+        return text
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'auto' or seconds, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected 'auto', 'lookahead' or seconds, got {text!r}") from None
     if not 0.0 <= v <= 2.0:
         raise argparse.ArgumentTypeError(f"latency must be in [0, 2] s, got {v!r}")
     return v
