@@ -67,6 +67,18 @@ class TrackerConfig:
                         lags a turning object by the filter's gain); "detection": the matched
                         detection's own box (Roboflow trackers; exact where the detector is
                         exact, jitters with it). Coasting tracks report the prediction either way.
+    Coasting (tracks unmatched for k >= 1 frames):
+      lost_box_buffer   b: for the gates and the IoU score a coasting track's predicted box is
+                        widened to (1 + b·k)·(w, h) around its centre (the buffered IoU of C-BIoU,
+                        Yang et al. 2023): a constant-velocity prediction drifts off a small fast
+                        object within a few frames and IoU falls under the gate although the object
+                        is there. 0 (off) keeps plain IoU; larger values let a coasting track take a
+                        neighbour's detection in a crowd. Self-limiting: a detection of the
+                        track's size has IoU <= 1 / (1 + b·k)² with the widened box
+      lost_velocity_decay  γ: a coasting track's velocity is multiplied by γ per frame (1: constant
+                        velocity, ByteTrack). Below 1 the prediction stops where the object most
+                        likely stopped or turned (a camera that yawed, an occluded car braking), at
+                        the price of trailing a target that truly keeps its speed through a miss
     Lifecycle:
       track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30
       frame_rate        video frame rate (frames per second)
@@ -115,6 +127,8 @@ class TrackerConfig:
     second_stage: str = "all"
     confirm_first_frame: bool = True
     report: str = "detection"
+    lost_box_buffer: float = 0.0
+    lost_velocity_decay: float = 1.0
 
     def __post_init__(self) -> None:
         _validate(self, source="TrackerConfig")
@@ -168,6 +182,10 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
         raise ConfigError(f"{source}: low_score ({cfg.low_score}) must not exceed high_score ({cfg.high_score})")
     if cfg.uam_speed_gain < 0:
         raise ConfigError(f"{source}: field 'uam_speed_gain' must be >= 0, got {cfg.uam_speed_gain}")
+    if cfg.lost_box_buffer < 0:
+        raise ConfigError(f"{source}: field 'lost_box_buffer' must be >= 0, got {cfg.lost_box_buffer}")
+    if not 0.0 <= cfg.lost_velocity_decay <= 1.0:
+        raise ConfigError(f"{source}: field 'lost_velocity_decay' must be in [0, 1], got {cfg.lost_velocity_decay}")
     if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2 or cfg.max_detections < 1:
         raise ConfigError(f"{source}: frame_rate > 0, track_buffer >= 1, history_length >= 2 and "
                           "max_detections >= 1 are required")

@@ -231,6 +231,7 @@ class Tracker:
             return
         mean = t.mean.copy()
         mean[t.state != TrackState.TRACKED, 7] = 0.0  # a lost track's height stops changing (ByteTrack)
+        mean[t.state == TrackState.LOST, 4:6] *= self.config.lost_velocity_decay  # and its speed fades
         cov = t.cov
         for _ in range(steps):
             mean, cov = self.kf.predict(mean, cov)
@@ -256,8 +257,13 @@ class Tracker:
         if cfg.uam_sigma == "innovation" and cfg.assoc != "iou":
             r = np.sqrt(np.diagonal(self.kf.measurement_noise(t.mean), axis1=1, axis2=2)[:, :2])  # σ_R (N, 2)
             sigma = innovation_sigma(sigma, r, predicted[:, :2] - prev_centre, cfg.uam_speed_gain)
+        boxes = state_to_xyxy(predicted)
+        if cfg.lost_box_buffer > 0:  # coasting k frames: the box widened by b·k (buffered IoU)
+            grow = 0.5 * cfg.lost_box_buffer * np.maximum(self.frame_index - t.last_frame - 1, 0)
+            half = grow[:, None] * (boxes[:, 2:] - boxes[:, :2])
+            boxes = np.concatenate([boxes[:, :2] - half, boxes[:, 2:] + half], axis=1)
         self._score, self._iou = association_score(
-            cfg.assoc, state_to_xyxy(predicted), prev_centre, sigma, dets.xyxy,
+            cfg.assoc, boxes, prev_centre, sigma, dets.xyxy,
             (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
         )
         self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None

@@ -118,3 +118,56 @@ def test_paper_profile_is_the_paper_and_bytetrack_profile_is_bytetrack():
     bt = load_tracker_config(PROFILES / "bytetrack.yaml")
     assert (bt.motion, bt.assoc, bt.match_iou, bt.match_iou_low, bt.match_iou_new) == ("kalman", "iou", 0.2, 0.5, 0.3)
     assert (bt.high_score, bt.low_score, bt.new_track_score, bt.track_buffer) == (0.5, 0.1, 0.6, 30)
+
+
+def _centre(track):
+    return 0.5 * (track.xyxy[:2] + track.xyxy[2:])
+
+
+def test_lost_box_buffer_widens_only_coasting_tracks():
+    """A still 20×20 box at (100, 100) for 5 frames, missed for 3, then seen 17 px to the right.
+    Plain IoU with the coasting prediction is 3·20 / (800 − 60) = 0.081 < the 0.1 gate: a new track.
+    With lost_box_buffer 0.2 after k = 3 missed frames the box is 1.6 × 20 = 32 px wide around
+    (100, 100): [84, 116] against [107, 127] overlaps 9 × 20 = 180 of 1024 + 400 − 180, IoU 0.145:
+    the old identity continues. A track matched in the previous frame (k = 0) is not widened: the
+    same 17 px jump without a gap is a new track under both."""
+    still = (90, 90, 110, 110, 0.9)
+    jumped = (107, 90, 127, 110, 0.9)
+    for b, expect in ((0.0, []), (0.2, [1])):
+        tr = Tracker(TrackerConfig(**KF, lost_box_buffer=b))
+        for _ in range(5):
+            tr.update(det(still))
+        for _ in range(3):
+            tr.update(det())
+        assert ids(tr.update(det(jumped))) == expect, b
+        tr = Tracker(TrackerConfig(**KF, lost_box_buffer=b))
+        for _ in range(5):
+            tr.update(det(still))
+        assert ids(tr.update(det(jumped))) == [], b
+
+
+def test_lost_velocity_decay_fades_the_coasting_speed_geometrically():
+    """A box moving 5 px/frame for 15 frames, then missed: the first coasting frame moves by the last
+    posterior velocity v (the track was still 'tracked' when predicted); each later one by
+    v·γ^(j−1) (decay 0.5: 1, 0.5, 0.25, ...). With decay 1 the step stays v (constant velocity)."""
+    for gamma in (1.0, 0.5):
+        tr = Tracker(TrackerConfig(**KF, lost_velocity_decay=gamma))
+        for f in range(15):
+            out = tr.update(det((100 + 5 * f, 100, 120 + 5 * f, 140, 0.9)))
+        v0 = out[0].velocity.copy()
+        assert v0[0] == pytest.approx(5.0, abs=0.5)
+        prev = None
+        for j in range(1, 6):
+            tr.update(det())
+            lost = tr.lost_tracks()[0]
+            np.testing.assert_allclose(lost.velocity, v0 * gamma ** (j - 1), atol=1e-9)
+            if prev is not None:
+                np.testing.assert_allclose(_centre(lost) - prev, v0 * gamma ** (j - 1), atol=1e-6)
+            prev = _centre(lost)
+
+
+@pytest.mark.parametrize("field, value", [("lost_box_buffer", -0.1), ("lost_velocity_decay", 1.5),
+                                          ("lost_velocity_decay", -0.1)])
+def test_coasting_fields_are_validated(field, value):
+    with pytest.raises(ConfigError, match=field):
+        TrackerConfig(**{field: value})
