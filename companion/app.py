@@ -43,7 +43,6 @@ from companion.target import Target, TargetConfig, TargetState, TargetStatus
 log = logging.getLogger(__name__)
 
 FOLLOW_MODES = ("off", "gimbal", "vehicle")
-_LATENCY_MIN_PAIRS = 60  # image pairs before an online latency estimate is used (≈ 2 s at 30 fps: pairs overlap)
 _LATENCY_TELEMETRY_MARGIN_S = 0.02  # a frame goes to the latency estimator once telemetry is this much newer
 
 
@@ -369,17 +368,13 @@ class Companion:
                 self._adopt_latency(frame.index)
 
     def _adopt_latency(self, frame_index: int) -> None:
+        from dmtrack.geometry.latency import online_value
+
         est = self.latency_estimator.estimate
-        # Early estimates from a few pairs can look observable on a nearly still camera (a flat cost
-        # with a spurious minimum, seen on the hover demo at 17-20 pairs): adopt from 60 pairs on,
-        # and change the adopted value only by more than its standard error (no log spam).
-        # A provisional value (only its standard error too large) beats the 0 s default, not a
-        # camera.yaml latency_s (as offline.resolve_latency); it is logged as such and replaced as
-        # soon as the estimate is observable.
-        value = est.provisional_s if (est.observable or self.camera.latency_s is None) else None
-        if est.n < _LATENCY_MIN_PAIRS or value is None:
-            return
-        if abs(value - self.latency) < max(1e-3, est.stderr_s) and self._latency_adopted:
+        # the one online rule (also `dmtrack track --latency auto`): observable from 16 pairs,
+        # provisional (no camera.yaml latency_s) from 60, changed only by more than its std error
+        value = online_value(est, self.latency, self._latency_adopted, self.camera.latency_s)
+        if value is None:
             return
         self._latency_adopted = True
         log.info("frame %d: capture latency %.1f ms (%s%s)", frame_index, 1000 * value,

@@ -31,9 +31,7 @@ log = logging.getLogger(__name__)
 __all__ = ["LatencyChoice", "OfflineError", "OnlineLatency", "resolve_latency", "estimate_latency", "track_offline",
            "frame_rate_of"]
 
-#: the app's adoption rule (companion/app.py ``_adopt_latency``): pairs before an online estimate is used,
-#: and how often (in pairs added) it is looked at
-ONLINE_MIN_PAIRS = 60
+#: how often (in pairs added) the online estimate is looked at (companion/app.py: an estimate costs 1-3 ms)
 ONLINE_CHECK_EVERY = 8
 
 
@@ -144,10 +142,10 @@ class OnlineLatency:
     ``_update_latency`` / ``_adopt_latency``; the same rule, applied to saved frames).
 
     Frame k goes to the LatencyEstimator (its grey image with ``use_images``, else its detections)
-    before frame k is tracked: only frames 1..k are used. Every ``ONLINE_CHECK_EVERY`` pairs, from
-    ``ONLINE_MIN_PAIRS`` pairs on, the estimate's value (observable, or provisional when camera.yaml
-    has no latency_s) is adopted by the pipeline (``FramePipeline.set_latency``) when it differs from
-    the one in use by more than its standard error. Until then the pipeline runs with 0 s and the
+    before frame k is tracked: only frames 1..k are used. Every ``ONLINE_CHECK_EVERY`` pairs the
+    estimate is offered to :func:`dmtrack.geometry.latency.online_value` (the app's rule: observable
+    from 16 pairs, provisional from 60, changed by more than its standard error) and what it returns
+    is adopted by the pipeline (``FramePipeline.set_latency``). Until then the pipeline runs with 0 s and the
     fused auto source without its telemetry prior (``latency_known`` False). The app hands a frame
     over once the telemetry is 20 ms newer than it; offline the whole tlog is loaded, which is the
     same for the poses at t − δ, δ ≥ 0, that the estimator reads.
@@ -179,11 +177,11 @@ class OnlineLatency:
         self.seconds += time.perf_counter() - t0
 
     def _adopt(self, frame: int) -> None:
+        from dmtrack.geometry.latency import online_value
+
         e = self.estimator.estimate
-        value = e.provisional_s if (e.observable or self.camera.latency_s is None) else None
-        if e.n < ONLINE_MIN_PAIRS or value is None:
-            return
-        if self.adopted_at is not None and abs(value - self.pipeline.latency_s) < max(1e-3, e.stderr_s):
+        value = online_value(e, self.pipeline.latency_s, self.adopted_at is not None, self.camera.latency_s)
+        if value is None:
             return
         if self.adopted_at is None:
             self.adopted_at = frame

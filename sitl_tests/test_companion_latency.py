@@ -2,7 +2,8 @@
 
 The recordings' camera.yaml files carry no latency_s; the true delay is meta.json
 capture_delay_s. The app feeds the video to dmtrack.geometry.latency.LatencyEstimator against the
-replayed telemetry and adopts the estimate once it is observable (from 60 image pairs on).
+replayed telemetry and adopts the estimate (dmtrack.geometry.latency.online_value: observable from
+16 pairs on, provisional from 60).
 """
 from __future__ import annotations
 

@@ -80,3 +80,24 @@ def test_telemetry_cmc_not_worse_than_none_on_aggressive_gimbal(tmp_path, capsys
     capsys.readouterr()
     assert scores["telemetry"]["IDF1"] >= scores["none"]["IDF1"] - 1.0, scores
     assert scores["telemetry"]["HOTA"] >= scores["none"]["HOTA"] - 1.0, scores
+
+
+def test_online_rule_observable_early_provisional_late_changes_beyond_the_error():
+    """dmtrack.geometry.latency.online_value, the one rule of the app and `dmtrack track --latency
+    auto`, on hand-made estimates: an observable one is taken from 16 pairs, a provisional one (no
+    camera.yaml latency_s) only from 60 and never over a camera.yaml value, and an adopted value
+    changes only by more than the standard error (at least 1 ms)."""
+    from dmtrack.geometry.latency import LatencyEstimate, online_value
+
+    def est(n, observable, value=0.05, stderr=0.002):
+        return LatencyEstimate(value if observable else None, 0.9, observable, n, "detections", stderr,
+                               provisional_s=value)
+
+    assert online_value(est(15, True), 0.0, False, None) is None
+    assert online_value(est(16, True), 0.0, False, None) == 0.05
+    assert online_value(est(59, False), 0.0, False, None) is None
+    assert online_value(est(60, False), 0.0, False, None) == 0.05
+    assert online_value(est(200, False), 0.03, False, 0.03) is None            # camera.yaml's value stays
+    assert online_value(est(200, True, 0.0515), 0.05, True, None) is None       # within the 2 ms error
+    assert online_value(est(200, True, 0.0530), 0.05, True, None) == 0.053
+    assert online_value(est(200, True, 0.0530), 0.05, False, None) == 0.053     # not adopted yet: taken

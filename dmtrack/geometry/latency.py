@@ -85,7 +85,7 @@ from dmtrack.geometry.rotations import quat_to_matrix
 
 log = logging.getLogger(__name__)
 
-__all__ = ["LatencyConfig", "LatencyEstimate", "LatencyEstimator", "KINDS"]
+__all__ = ["LatencyConfig", "LatencyEstimate", "LatencyEstimator", "KINDS", "online_value"]
 
 KINDS = ("image", "detections")
 
@@ -711,3 +711,30 @@ def _parabola_min(deltas: np.ndarray, C: np.ndarray, halfwidth: float) -> tuple[
         return float(deltas[j]), 0.0, float(C[j]), False
     xm = float(np.clip(-qb / (2 * qa), x.min(), x.max()))
     return float(deltas[j] + xm), float(qa), float(qc - qb * qb / (4 * qa)), interior
+
+
+#: pairs before an online estimate is used: a provisional one (not observable: only its standard error
+#: too large) from ONLINE_MIN_PAIRS, an observable one from ONLINE_MIN_PAIRS_OBSERVABLE
+ONLINE_MIN_PAIRS = 60
+ONLINE_MIN_PAIRS_OBSERVABLE = 16
+
+
+def online_value(est: LatencyEstimate, in_use_s: float, adopted: bool, camera_latency_s: float | None) -> float | None:
+    """The latency an online user (dmtrack-companion, ``dmtrack track --latency auto``) should switch
+    to now, or None to keep ``in_use_s``.
+
+    Observable estimates are adopted from ``ONLINE_MIN_PAIRS_OBSERVABLE`` pairs on: every frame
+    before that is compensated with a guessed delay (0 s), and on a turning camera those frames
+    cost identities (tune split, jerky: +3.8 HOTA against waiting for 60 pairs; bench/RESULTS_suite.md).
+    "Observable" already demands the camera's rotation to make δ visible, one valley under every
+    leave-one-block-out cost and a small standard error. A merely provisional value (no
+    camera.yaml latency_s to fall back on) waits for ``ONLINE_MIN_PAIRS``: early estimates from a few
+    pairs on a nearly still camera can have a spurious minimum (the hover demo at 17–20 image pairs),
+    and there a wrong δ costs little anyway. A change is made only by more than the standard error.
+    """
+    value = est.provisional_s if (est.observable or camera_latency_s is None) else None
+    if value is None or est.n < (ONLINE_MIN_PAIRS_OBSERVABLE if est.observable else ONLINE_MIN_PAIRS):
+        return None
+    if adopted and abs(value - in_use_s) < max(1e-3, est.stderr_s):
+        return None
+    return float(value)
