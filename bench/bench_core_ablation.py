@@ -126,6 +126,8 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("default + velocity noise x0.5", "dmtrack", {"std_weight_velocity": 0.5 / 160}),
     ("default + position noise x2", "dmtrack", {"std_weight_position": 2 / 20}),
     ("default + gates 0.05", "dmtrack", {"match_iou": 0.05, "match_iou_low": 0.05, "match_iou_new": 0.05}),
+    ("default + no duplicate removal", "dmtrack", {"duplicate_iou": 1.0}),
+    ("default + duplicate_iou 0.95", "dmtrack", {"duplicate_iou": 0.95}),
     ("cand + deform+gate", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate"}),
     ("cand + deform+gate+uam innovation", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate", "assoc": "uam",
                                                       "uam_sigma": "innovation"}),

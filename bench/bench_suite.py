@@ -214,7 +214,14 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"comma-separated; valid: {', '.join([*peers.TRACKERS, *TELEMETRY])}")
     p.add_argument("--sequences", help="comma-separated folder names (default: all)")
     p.add_argument("--json", help="write the scores and ms/frame here")
+    p.add_argument("--online-min-pairs", type=int, metavar="N",
+                   help="telemetry rows: adopt an observable online latency from N pairs (default: "
+                        "dmtrack.geometry.latency.ONLINE_MIN_PAIRS_OBSERVABLE; the ablation that chose it)")
     a = p.parse_args(argv)
+    if a.online_min_pairs is not None:
+        import dmtrack.geometry.latency as latency
+
+        latency.ONLINE_MIN_PAIRS_OBSERVABLE = a.online_min_pairs
     notes: list[str] = []
     names = [n.strip() for n in a.trackers.split(",") if n.strip()]
     peer_ok = set(peers.runnable(",".join(n for n in names if n not in TELEMETRY), p.error, notes))
