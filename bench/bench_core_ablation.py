@@ -67,6 +67,10 @@ RF_LIKE = {**BASE, "match_iou": 0.1, "match_iou_low": 0.1, "match_iou_new": 0.1,
 # first-frame confirmation, class-aware matching and duplicate removal (neutral on one-class data).
 CAND = {**RF_LIKE, "kalman_noise": "height", "confirm_first_frame": True, "class_aware": True, "duplicate_iou": 0.85}
 
+# The default of issue 12's first pass (configs/tracker.yaml before births from 0.6 and no duplicate
+# removal were kept): the base of the "d0 + ..." rows, spelt out so that they do not move.
+D0 = {"new_track_score": 0.7, "duplicate_iou": 0.85}
+
 # (label, tracker, options): tracker "dmtrack" takes TrackerConfig overrides (on its defaults),
 # the peers constructor keywords. Order = table order.
 CONFIGS: list[tuple[str, str, dict]] = [
@@ -109,25 +113,28 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("cand + uam innovation κ 1", "dmtrack", {**CAND, "assoc": "uam", "uam_sigma": "innovation", "uam_speed_gain": 1.0}),
     ("cand + uam innovation κ 0.5, 0.8/0.1/0.1", "dmtrack", {**CAND, "assoc": "uam", "uam_sigma": "innovation",
                                                              "w_iou": 0.8, "w_trend": 0.1, "w_penalty": 0.1}),
-    # issue 12, what is left: on top of the default (configs/tracker.yaml), one change at a time
-    ("default + lost box buffer 0.1", "dmtrack", {"lost_box_buffer": 0.1}),
-    ("default + lost box buffer 0.2", "dmtrack", {"lost_box_buffer": 0.2}),
-    ("default + lost box buffer 0.4", "dmtrack", {"lost_box_buffer": 0.4}),
-    ("default + lost velocity decay 0.9", "dmtrack", {"lost_velocity_decay": 0.9}),
-    ("default + lost velocity decay 0.7", "dmtrack", {"lost_velocity_decay": 0.7}),
-    ("default + track_buffer 60", "dmtrack", {"track_buffer": 60}),
-    ("default + track_buffer 15", "dmtrack", {"track_buffer": 15}),
-    ("default + new_track 0.6", "dmtrack", {"new_track_score": 0.6}),
-    ("default + new_track 0.8", "dmtrack", {"new_track_score": 0.8}),
-    ("default + high 0.5", "dmtrack", {"high_score": 0.5}),
-    ("default + high 0.7", "dmtrack", {"high_score": 0.7}),
-    ("default + low 0.1", "dmtrack", {"low_score": 0.1}),
-    ("default + velocity noise x2", "dmtrack", {"std_weight_velocity": 2 / 160}),
-    ("default + velocity noise x0.5", "dmtrack", {"std_weight_velocity": 0.5 / 160}),
-    ("default + position noise x2", "dmtrack", {"std_weight_position": 2 / 20}),
-    ("default + gates 0.05", "dmtrack", {"match_iou": 0.05, "match_iou_low": 0.05, "match_iou_new": 0.05}),
-    ("default + no duplicate removal", "dmtrack", {"duplicate_iou": 1.0}),
-    ("default + duplicate_iou 0.95", "dmtrack", {"duplicate_iou": 0.95}),
+    # issue 12, what is left: on top of D0 (the default before births 0.6 / no duplicate removal), one change at a time
+    ("d0", "dmtrack", D0),
+    ("d0 + lost box buffer 0.1", "dmtrack", {**D0, "lost_box_buffer": 0.1}),
+    ("d0 + lost box buffer 0.2", "dmtrack", {**D0, "lost_box_buffer": 0.2}),
+    ("d0 + lost box buffer 0.4", "dmtrack", {**D0, "lost_box_buffer": 0.4}),
+    ("d0 + lost velocity decay 0.9", "dmtrack", {**D0, "lost_velocity_decay": 0.9}),
+    ("d0 + lost velocity decay 0.7", "dmtrack", {**D0, "lost_velocity_decay": 0.7}),
+    ("d0 + track_buffer 60", "dmtrack", {**D0, "track_buffer": 60}),
+    ("d0 + track_buffer 15", "dmtrack", {**D0, "track_buffer": 15}),
+    ("d0 + new_track 0.6", "dmtrack", {**D0, "new_track_score": 0.6}),
+    ("d0 + new_track 0.8", "dmtrack", {**D0, "new_track_score": 0.8}),
+    ("d0 + high 0.5", "dmtrack", {**D0, "high_score": 0.5}),
+    ("d0 + high 0.7", "dmtrack", {**D0, "high_score": 0.7}),
+    ("d0 + low 0.1", "dmtrack", {**D0, "low_score": 0.1}),
+    ("d0 + velocity noise x2", "dmtrack", {**D0, "std_weight_velocity": 2 / 160}),
+    ("d0 + velocity noise x0.5", "dmtrack", {**D0, "std_weight_velocity": 0.5 / 160}),
+    ("d0 + position noise x2", "dmtrack", {**D0, "std_weight_position": 2 / 20}),
+    ("d0 + gates 0.05", "dmtrack", {**D0, "match_iou": 0.05, "match_iou_low": 0.05, "match_iou_new": 0.05}),
+    ("d0 + no duplicate removal", "dmtrack", {**D0, "duplicate_iou": 1.0}),
+    ("d0 + duplicate_iou 0.95", "dmtrack", {**D0, "duplicate_iou": 0.95}),
+    ("d0 + new_track 0.6, no duplicate removal", "dmtrack", {**D0, "new_track_score": 0.6, "duplicate_iou": 1.0}),
+    ("d0 + new_track 0.65, no duplicate removal", "dmtrack", {**D0, "new_track_score": 0.65, "duplicate_iou": 1.0}),
     ("cand + deform+gate", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate"}),
     ("cand + deform+gate+uam innovation", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate", "assoc": "uam",
                                                       "uam_sigma": "innovation"}),

@@ -13,9 +13,10 @@ telemetry rows: ``dmtrack-tel`` is the real command
 online from the detections as the app does, 0 s until adopted; camera.yaml has no latency_s) and
 ``dmtrack-tel-lookahead`` the same with ``--latency lookahead`` (estimated over the whole recording
 first: a best case beside it, never the generator's true delay). Their CPU ms/frame is the whole
-command (reading, latency estimate, CMC, tracking, writing). Trackers (bench/peers.py): dmtrack default,
-dmtrack ``--motion kalman --assoc iou``, Roboflow trackers ByteTrackTracker() defaults, boxmot
-ByteTrack and BoT-SORT (no ReID, no CMC). Results go to bench/out/suite_results/<split>/<tracker>/
+command (reading, latency estimate, CMC, tracking, writing). Default trackers: dmtrack default, the two
+telemetry rows, and the peers of bench/peers.py: Roboflow trackers ByteTrackTracker() defaults,
+boxmot ByteTrack and BoT-SORT (no ReID, no CMC); ``dmtrack-kf-iou`` (``--motion kalman --assoc
+iou``, the default since issue 12) on request. Results go to bench/out/suite_results/<split>/<tracker>/
 <seq>.txt and are scored with TrackEval through ``dmtrack.eval`` (HOTA, MOTA, IDF1 in %, IDSW a count;
 the sequence scoring of ``evaluate_mot``), per sequence and combined over: all sequences, each
 detector model, each preset. CPU ms/frame is time.process_time of the update calls alone.
@@ -40,7 +41,8 @@ import bench_trackers as bt  # noqa: E402
 import peers  # noqa: E402
 from dmtrack.splits import recording_split  # noqa: E402
 
-DEFAULT_TRACKERS = ("dmtrack", "dmtrack-kf-iou", "rf-bytetrack", "boxmot-bytetrack", "boxmot-botsort")
+DEFAULT_TRACKERS = ("dmtrack", "dmtrack-tel", "dmtrack-tel-lookahead", "rf-bytetrack", "boxmot-bytetrack",
+                    "boxmot-botsort")
 #: telemetry rows: extra `dmtrack track` arguments after the tlog / camera / frame times of the recording
 TELEMETRY = {
     "dmtrack-tel": ["--cmc", "auto", "--latency", "auto"],
@@ -49,7 +51,7 @@ TELEMETRY = {
 LABEL = {
     "dmtrack-tel": "dmtrack `--tlog --camera --frame-times --latency auto` (online latency)",
     "dmtrack-tel-lookahead": "dmtrack `... --latency lookahead` (whole-recording latency, best case)",
-    "dmtrack": "dmtrack default",
+    "dmtrack": "dmtrack default (det.txt only, `--cmc none`)",
     "dmtrack-kf-iou": "dmtrack `--motion kalman --assoc iou`",
     "rf-bytetrack": "Roboflow trackers `ByteTrackTracker()`",
     "boxmot-bytetrack": "boxmot ByteTrack",

@@ -3,7 +3,7 @@
 # The paper's method and ByteTrack's settings: configs/profiles/paper.yaml, configs/profiles/bytetrack.yaml.
 high_score: 0.6        # first-stage detections (and births) from this score (Roboflow trackers)
 low_score: 0.0         # second-stage detections: every score below high_score
-new_track_score: 0.7   # an unmatched detection starts a track from this score (Roboflow trackers)
+new_track_score: 0.6   # an unmatched detection starts a track from this score (ByteTrack; Roboflow 0.7)
 match_iou: 0.1         # first stage: pairs with IoU below are never matched (paper: 0.3)
 match_iou_low: 0.1     # second stage (ByteTrack: 0.5)
 match_iou_new: 0.1     # unconfirmed tracks (ByteTrack: 0.3)
@@ -16,7 +16,7 @@ uam_speed_gain: 0.5    # κ of uam_sigma: innovation
 track_buffer: 30       # frames a lost track is kept at 30 fps (scaled by frame_rate)
 frame_rate: 30.0
 class_aware: true      # match only detections of the track's class
-duplicate_iou: 0.85
+duplicate_iou: 1.0     # off (Roboflow trackers); ByteTrack removes the younger of a tracked/lost pair above 0.85
 max_detections: 2000   # per frame, highest scores first; the rest are dropped and counted
 motion: kalman         # kalman | lstm | mamba | deform (DeformMamba)
 fusion: none           # none | average | gate (MotionGate)
@@ -29,3 +29,5 @@ unconfirmed_stage: first  # newborn tracks compete in the first stage (Roboflow)
 second_stage: all      # low detections may continue any track left (Roboflow) | tracked (ByteTrack)
 confirm_first_frame: true  # tracks born in frame 1 are confirmed at once (ByteTrack)
 report: detection      # the matched detection's box (Roboflow) | posterior (Kalman, ByteTrack)
+lost_box_buffer: 0.0   # coasting box widened by b·k for the gates (C-BIoU); off: lost 0.7–3.5 HOTA on tune
+lost_velocity_decay: 1.0  # coasting speed ×γ per frame; 1 = constant velocity (0.9 lost 0.6 HOTA on tune)

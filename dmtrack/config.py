@@ -2,8 +2,8 @@
 
 The defaults (= `configs/tracker.yaml`) are what won on the tune split (bench/RESULTS_core.md,
 bench/bench_core_ablation.py): Kalman motion, IoU scoring with 0.1 gates, Roboflow trackers'
-stage and score rules, ByteTrack's height-relative Kalman noise, the matched detection's box
-reported. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
+stage and score rules (births from 0.6, no duplicate removal), ByteTrack's height-relative Kalman
+noise, the matched detection's box reported. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
 DESIGN.md states it: DeformMamba + MotionGate, uam 0.7 / 0.2 / 0.1, gate 0.3, ByteTrack lifecycle)
 and `configs/profiles/bytetrack.yaml` (ByteTrack's own settings); `--config` takes either.
 """
@@ -31,7 +31,9 @@ class TrackerConfig:
       low_score         detections in [low_score, high_score) only continue tracks (second stage);
                         lower ones are discarded. Lowering it recovers occluded objects at the
                         price of more false continuations.
-      new_track_score   an unmatched high detection starts a track only at >= this score
+      new_track_score   an unmatched high detection starts a track only at >= this score. Lower
+                        starts objects a frame earlier and recovers more after a track died, at the
+                        price of tracks on clutter (tune: 0.6 +0.3 HOTA over Roboflow's 0.7, 0.8 −0.8)
     IoU gates (pairs below are never matched, whatever their score):
       match_iou         first stage (paper: 0.3)
       match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
@@ -84,7 +86,11 @@ class TrackerConfig:
       frame_rate        video frame rate (frames per second)
       class_aware       match detections only to tracks of the same class
       duplicate_iou     a tracked and a lost track overlapping more than this are duplicates;
-                        the younger is removed (ByteTrack)
+                        the younger is removed (ByteTrack, 0.85); 1.0 turns it off (Roboflow
+                        trackers, the default). Where one object passes in front of another (an
+                        oblique or ground-level view) the occluded one's coasting track overlaps the
+                        occluder's, and the rule deletes whichever identity is younger — sometimes
+                        the visible one (tune: off +1.1 HOTA on orbit_gimbal, equal on the other 17)
       max_detections    at most this many detections per frame are used (the highest scores; the
                         rest are counted as dropped): a detector gone wild must not make the
                         (tracks × detections) matrices explode
@@ -101,7 +107,7 @@ class TrackerConfig:
 
     high_score: float = 0.6
     low_score: float = 0.0
-    new_track_score: float = 0.7
+    new_track_score: float = 0.6
     match_iou: float = 0.1
     match_iou_low: float = 0.1
     match_iou_new: float = 0.1
@@ -114,7 +120,7 @@ class TrackerConfig:
     track_buffer: int = 30
     frame_rate: float = 30.0
     class_aware: bool = True
-    duplicate_iou: float = 0.85
+    duplicate_iou: float = 1.0
     max_detections: int = 2000
     motion: str = "kalman"
     fusion: str = "none"
