@@ -24,7 +24,7 @@ def test_tlog_cli_writes_results_and_reports_sources_and_latency(tmp_path, capsy
     err = capsys.readouterr().err
     assert out.is_file() and out.stat().st_size > 0
     assert "camera motion (auto)" in err and "telemetry" in err
-    assert "capture latency" in err and "estimated (detections)" in err
+    assert "capture latency" in err and "online (detections)" in err   # estimated while tracking, as the app
 
 
 def test_fixed_latency_and_telemetry_only(tmp_path, capsys):
@@ -127,4 +127,4 @@ def test_video_without_time_anchor(tmp_path, capsys):
 def test_bad_latency_value_is_an_argparse_error(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(_args(REC / "orbit_track", tmp_path / "r.txt", "--latency", "fast"))
-    assert "expected 'auto' or seconds" in capsys.readouterr().err
+    assert "expected 'auto', 'lookahead' or seconds" in capsys.readouterr().err
