@@ -150,7 +150,8 @@ def test_latency_auto_registers_images_until_the_latency_is_adopted(tmp_path):
     summary = run_recording(REC, tmp_path, latency="auto")
     src = summary["cmc_sources"]
     assert src.get("image", 0) + src.get("fused", 0) + src.get("telemetry", 0) >= 239, src
-    assert src.get("image", 0) >= 30 and src.get("fused", 0) >= 100, src
+    # no estimate is adopted before 16 pairs (dmtrack.geometry.latency.online_value): image only until then
+    assert src.get("image", 0) >= 16 and src.get("fused", 0) >= 100, src
     assert summary["cmc"]["latency_known"] and summary["latency_estimate"] is not None
 
 
