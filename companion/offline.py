@@ -239,17 +239,17 @@ def track_offline(table, num_frames: int, tracker, writer, *, cmc_name: str = "n
     started = time.perf_counter()
     summary = OfflineSummary(cmc_name=cmc_name)
     uses_telemetry = cmc_name in ("telemetry", "auto") and provider is not None
-    online = uses_telemetry and (latency == "auto" or (latency is None and camera.latency_s is None))
-    if uses_telemetry and not online:
+    estimate_online = uses_telemetry and (latency == "auto" or (latency is None and camera.latency_s is None))
+    if uses_telemetry and not estimate_online:
         summary.latency = resolve_latency(
             latency, camera, provider, table=table, num_frames=num_frames, frame_times=frame_times, video=video,
             video_start=video_start, config=latency_config, image_config=image_config)
     poses = PoseOnce(provider) if uses_telemetry else None
-    value_s = summary.latency.value_s if summary.latency else (0.0 if online else None)
+    value_s = summary.latency.value_s if summary.latency else (0.0 if estimate_online else None)
     cmc = make_cmc_source(cmc_name, pose_provider=poses, camera=camera, latency_s=value_s, image_config=image_config)
     pipeline = FramePipeline(tracker, camera, cmc, poses=poses, latency_s=value_s or 0.0)
     online = OnlineLatency(provider, camera, pipeline, use_images=video is not None, config=latency_config,
-                           image_config=image_config) if online else None
+                           image_config=image_config) if estimate_online else None
     src = None
     need_gray = video is not None and (cmc_name in ("image", "auto") or online is not None)
     if video is not None:
