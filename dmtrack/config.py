@@ -2,8 +2,8 @@
 
 The defaults (= `configs/tracker.yaml`) are what won on the tune split (bench/RESULTS_core.md,
 bench/bench_core_ablation.py): Kalman motion, IoU scoring with 0.1 gates, Roboflow trackers'
-stage and score rules, ByteTrack's height-relative Kalman noise, the matched detection's box
-reported. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
+stage and score rules (births from 0.6, no duplicate removal), ByteTrack's height-relative Kalman
+noise, the matched detection's box reported. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
 DESIGN.md states it: DeformMamba + MotionGate, uam 0.7 / 0.2 / 0.1, gate 0.3, ByteTrack lifecycle)
 and `configs/profiles/bytetrack.yaml` (ByteTrack's own settings); `--config` takes either.
 """
@@ -31,7 +31,9 @@ class TrackerConfig:
       low_score         detections in [low_score, high_score) only continue tracks (second stage);
                         lower ones are discarded. Lowering it recovers occluded objects at the
                         price of more false continuations.
-      new_track_score   an unmatched high detection starts a track only at >= this score
+      new_track_score   an unmatched high detection starts a track only at >= this score. Lower
+                        starts objects a frame earlier and recovers more after a track died, at the
+                        price of tracks on clutter (tune: 0.6 +0.3 HOTA over Roboflow's 0.7, 0.8 −0.8)
     IoU gates (pairs below are never matched, whatever their score):
       match_iou         first stage (paper: 0.3)
       match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
@@ -67,12 +69,28 @@ class TrackerConfig:
                         lags a turning object by the filter's gain); "detection": the matched
                         detection's own box (Roboflow trackers; exact where the detector is
                         exact, jitters with it). Coasting tracks report the prediction either way.
+    Coasting (tracks unmatched for k >= 1 frames):
+      lost_box_buffer   b: for the gates and the IoU score a coasting track's predicted box is
+                        widened to (1 + b·k)·(w, h) around its centre (the buffered IoU of C-BIoU,
+                        Yang et al. 2023): a constant-velocity prediction drifts off a small fast
+                        object within a few frames and IoU falls under the gate although the object
+                        is there. 0 (off) keeps plain IoU; larger values let a coasting track take a
+                        neighbour's detection in a crowd. Self-limiting: a detection of the
+                        track's size has IoU <= 1 / (1 + b·k)² with the widened box
+      lost_velocity_decay  γ: a coasting track's velocity is multiplied by γ per frame (1: constant
+                        velocity, ByteTrack). Below 1 the prediction stops where the object most
+                        likely stopped or turned (a camera that yawed, an occluded car braking), at
+                        the price of trailing a target that truly keeps its speed through a miss
     Lifecycle:
       track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30
       frame_rate        video frame rate (frames per second)
       class_aware       match detections only to tracks of the same class
       duplicate_iou     a tracked and a lost track overlapping more than this are duplicates;
-                        the younger is removed (ByteTrack)
+                        the younger is removed (ByteTrack, 0.85); 1.0 turns it off (Roboflow
+                        trackers, the default). Where one object passes in front of another (an
+                        oblique or ground-level view) the occluded one's coasting track overlaps the
+                        occluder's, and the rule deletes whichever identity is younger — sometimes
+                        the visible one (tune: off +1.1 HOTA on orbit_gimbal, equal on the other 17)
       max_detections    at most this many detections per frame are used (the highest scores; the
                         rest are counted as dropped): a detector gone wild must not make the
                         (tracks × detections) matrices explode
@@ -105,7 +123,7 @@ class TrackerConfig:
 
     high_score: float = 0.6
     low_score: float = 0.0
-    new_track_score: float = 0.7
+    new_track_score: float = 0.6
     match_iou: float = 0.1
     match_iou_low: float = 0.1
     match_iou_new: float = 0.1
@@ -118,7 +136,7 @@ class TrackerConfig:
     track_buffer: int = 30
     frame_rate: float = 30.0
     class_aware: bool = True
-    duplicate_iou: float = 0.85
+    duplicate_iou: float = 1.0
     max_detections: int = 2000
     motion: str = "kalman"
     fusion: str = "none"
@@ -135,6 +153,8 @@ class TrackerConfig:
     second_stage: str = "all"
     confirm_first_frame: bool = True
     report: str = "detection"
+    lost_box_buffer: float = 0.0
+    lost_velocity_decay: float = 1.0
 
     def __post_init__(self) -> None:
         _validate(self, source="TrackerConfig")
@@ -192,6 +212,10 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
                           f"{cfg.model_max_since} and {cfg.lost_gate_chi2}")
     if cfg.uam_speed_gain < 0:
         raise ConfigError(f"{source}: field 'uam_speed_gain' must be >= 0, got {cfg.uam_speed_gain}")
+    if cfg.lost_box_buffer < 0:
+        raise ConfigError(f"{source}: field 'lost_box_buffer' must be >= 0, got {cfg.lost_box_buffer}")
+    if not 0.0 <= cfg.lost_velocity_decay <= 1.0:
+        raise ConfigError(f"{source}: field 'lost_velocity_decay' must be in [0, 1], got {cfg.lost_velocity_decay}")
     if cfg.frame_rate <= 0 or cfg.track_buffer < 1 or cfg.history_length < 2 or cfg.max_detections < 1:
         raise ConfigError(f"{source}: frame_rate > 0, track_buffer >= 1, history_length >= 2 and "
                           "max_detections >= 1 are required")
