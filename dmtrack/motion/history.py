@@ -47,7 +47,6 @@ def window_from_boxes(box_states: np.ndarray, T: int) -> tuple[np.ndarray, int]:
     velocities are differences with the previous box, zero for the track's very first box.
     """
     box_states = np.asarray(box_states, dtype=np.float64)
-    L = len(box_states)
     vel = np.zeros_like(box_states)
     vel[1:] = box_states[1:] - box_states[:-1]
     entries = np.concatenate([box_states, vel], axis=1)[-T:]  # (min(L, T), 8)
