@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field, replace
@@ -273,6 +274,7 @@ class Companion:
         self._image_size = (camera.width, camera.height)
         self._vehicle_hb = None
         self._last_heard = None          # record stamp of the newest message handled (replay link state)
+        self.stop_requested = threading.Event()   # set by request_stop (a signal handler): the run ends at the next frame
         self._pending_msg = None
         self._now = 0.0
         self._last_timesync = -math.inf
@@ -409,6 +411,8 @@ class Companion:
         t0 = time.monotonic()
         worker.start()
         while worker.is_alive():
+            if self.stop_requested.is_set():   # stopped during start-up: no output was opened yet
+                raise KeyboardInterrupt("stop requested during start-up")
             if not self.config.replay:   # a replay's messages are due on the frames' clock, not now
                 now = time.time()
                 self._pump(now)
@@ -430,7 +434,8 @@ class Companion:
         try:
             if getattr(self.source, "started", True) is False:   # a file played live starts now (app_cli.open_pipeline)
                 self.source.start()
-            while self.config.max_frames is None or self.stats.frames < self.config.max_frames:
+            while ((self.config.max_frames is None or self.stats.frames < self.config.max_frames)
+                   and not self.stop_requested.is_set()):
                 frame = self._next_frame()
                 if frame is None:
                     break
@@ -451,11 +456,17 @@ class Companion:
             self._close_outputs(summary)
         return summary
 
+    def request_stop(self) -> None:
+        """End the run at the next frame boundary (SIGINT / SIGTERM): following stopped, outputs
+        closed, summary written. Only sets a flag, so it is safe from a signal handler; raising
+        KeyboardInterrupt there instead could land inside a lock, an encoder or a socket call."""
+        self.stop_requested.set()
+
     def _next_frame(self):
         if hasattr(self.source, "get"):  # LiveReader: newest frame wins
             while True:
                 frame = self.source.get(timeout=0.1)
-                if frame is not None or getattr(self.source, "ended", False):
+                if frame is not None or getattr(self.source, "ended", False) or self.stop_requested.is_set():
                     return frame
                 self._pump(time.time())  # keep MAVLink served while the camera is silent
                 self._send_due(time.time())

@@ -414,8 +414,17 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as exc:
         print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
         return 2
+    def request_stop(signum, frame):   # the first signal ends the run cleanly, a second one at once
+        if app.stop_requested.is_set():
+            raise KeyboardInterrupt(f"signal {signum}")
+        app.request_stop()
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
     try:
         summary = app.run()
+        if app.stop_requested.is_set():
+            print("dmtrack-companion: interrupted", file=sys.stderr)
     except StartupError as exc:
         print(f"dmtrack-companion: error: {exc}", file=sys.stderr)
         return 2
