@@ -459,7 +459,8 @@ def build_seeds(root: Path) -> Seeds:
     shutil.copyfile(ROOT / "configs" / "mavlink.yaml", f["companion.yaml"])
     f["train.yaml"] = root / "train.yaml"
     f["train.yaml"].write_text(
-        (ROOT / "dmtrack" / "weights" / "train.yaml").read_text()
+        # observed: false — the gt readers are fuzzed alone, without the det.txt the shipped recipe pairs
+        (ROOT / "dmtrack" / "weights" / "train.yaml").read_text().replace("observed: true", "observed: false")
         + "model:\n  predictor: lstm\n  history_length: 4\n  d_model: 8\n  lstm_layers: 1\n")
     f["deform.pt"] = root / "deform.pt"
     shutil.copyfile(ROOT / "dmtrack" / "weights" / "deform.pt", f["deform.pt"])
