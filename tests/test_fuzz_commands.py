@@ -1,9 +1,11 @@
 """Random COMMAND_LONG / COMMAND_INT through the app's own command path (extends
 tests/test_mav_commands_property.py, which fuzzes the handler alone): the Companion's resolver,
 selection and summary, with NaN / ±inf / out-of-range params, wrong targets and senders that are
-not allowed. Properties: never an exception; a selection is only ever made by an allowed sender
-(255/any) addressing us (1/100 or broadcast); at most one ACK per command; ACK results in the
-allowed set."""
+not allowed. Properties: never an exception; a selection is only ever made by a trusted sender
+addressing us (1/100 or broadcast) — a ground station (255/any) or the own autopilot (1/1), which
+forwards a ground station's tracking commands (mav/commands.py, after ArduPilot's
+AP_Camera_Tracking::set_tracking); nothing but a read-only request (READ_ONLY_COMMANDS) is accepted
+from anyone else; at most one ACK per command; ACK results in the allowed set."""
 from __future__ import annotations
 
 import numpy as np
@@ -14,7 +16,7 @@ from companion.app import AppConfig, Companion
 from dmtrack.geometry.camera import CameraModel
 from dmtrack.types import Detections
 from mav._pymavlink import mavlink
-from mav.commands import ACK_RESULTS
+from mav.commands import ACK_RESULTS, READ_ONLY_COMMANDS
 
 floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
                    st.sampled_from([0.0, 0.5, 1.0, 1.0001, -0.0001, 1.0, 2.0, 3.0, 1e30, float("nan"), float("-inf")]))
@@ -72,8 +74,10 @@ def test_random_commands_through_the_app(msgs):
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         tgt = (msg.target_system, msg.target_component)
         ours = tgt[0] in (0, 1) and tgt[1] in (0, 100) and src != (1, 100)
-        if src[0] != 255 or not ours:
+        trusted = src[0] == 255 or src == (1, 1)   # a ground station, or the own autopilot
+        if not (trusted and ours):
             assert app.target.selected_id == selected_before            # nobody else selects or releases
+        if not ours or not (trusted or msg.command in READ_ONLY_COMMANDS):
             assert all(a.result != 0 for a in acks)
         if acks and acks[0].result == 0 and msg.command in SELECTING:
             assert app.target.selected_id is not None
