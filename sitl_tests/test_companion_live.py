@@ -514,7 +514,11 @@ def test_live_gimbal_follow_stops_when_the_target_is_gone(tmp_path, case):
         while time.monotonic() < t_end:
             ap.poll(0.05)
         within = (2.0 if case == "target lost" else 1.0) + 1.0
-        check_live_stop(ap, case, t_end, within, quiet_s=0.5)
+        ap.wait_for(stop_text(case), within + 2.0)
+        # the event's time on the companion's own clock: its last track list of a frame <= 150 (its
+        # video is paced from its own start, not in step with this tlog replay's frame estimate t_end)
+        lists = [r for r in ap.of_type("DEBUG_FLOAT_ARRAY") if r.msg.array_id <= 150]
+        check_live_stop(ap, case, lists[-1].t if lists else t_end, within, quiet_s=0.5)
     finally:
         log = stop(proc)
         ap.close()
