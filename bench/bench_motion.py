@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dmtrack.boxes import iou_matrix, state_to_xyxy  # noqa: E402
+from dmtrack.boxes import state_to_xyxy  # noqa: E402
 
 
 def _pairwise_iou(a, b):
