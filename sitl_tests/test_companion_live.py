@@ -353,6 +353,7 @@ def test_summary_written_on_signal(tmp_path, sig):
         assert rc is not None, f"still running 10 s after {sig.name}"
         log = stop(proc)
         assert (out / "summary.json").exists(), f"no summary.json after {sig.name} (rc {rc}):\n{log}"
+        assert "dmtrack-companion: interrupted" in log, log[-3000:]   # ended by the signal, not by the video's end
         summary = json.loads((out / "summary.json").read_text())
         assert 0 < summary["frames"] < 240 and summary["mode"] == "live"
         assert (out / "companion.tlog").stat().st_size > 0 and (out / "tracks.txt").exists()
