@@ -94,6 +94,7 @@ class AppConfig:
     follow_settings  companion.follow.FollowSettings (--config's follow: section); None: defaults
     safety         mav.follow.SafetyConfig (--config's safety: section); None: defaults, with any
                    mode allowed for gimbal following and the profile's modes for vehicle following
+    link           mav.connection.LinkConfig (--config's link: section: reconnect, link timeout); None: defaults
     """
 
     video: str | None = None
@@ -135,6 +136,7 @@ class AppConfig:
     track_list_max_tracks: int = 8
     follow_settings: object = None
     safety: object = None
+    link: object = None
 
     def __post_init__(self) -> None:
         if self.follow not in FOLLOW_MODES:

@@ -10,7 +10,7 @@ underscores, e.g. `status_hz: 10`); flags given on the command line win. Nested 
 sections of that file, one scheme for all (``CONFIG_SECTIONS``, dmtrack.config.section_from_dict):
 ``telemetry:`` (mav.telemetry.TelemetryConfig), ``detector:`` (the sections of
 configs/detector.yaml: ``motion:``, ``onnx:``, ``dets:``), ``follow:`` (companion.follow.FollowSettings,
-with ``mode``) and ``safety:`` (mav.follow.SafetyConfig), e.g.
+with ``mode``), ``safety:`` (mav.follow.SafetyConfig) and ``link:`` (mav.connection.LinkConfig), e.g.
 
     detector: onnx:yolo11n.onnx        # a string: the detector spec, as --detector
     detector_config: my_detector.yaml  # a file, as --detector-config
@@ -19,6 +19,7 @@ with ``mode``) and ``safety:`` (mav.follow.SafetyConfig), e.g.
     # detector: {onnx: {layout: yolov8, score_thresh: 0.4}}
     follow: {mode: gimbal, stream_hz: 10, gimbal: {max_rate_deg_s: 30}}   # or just: follow: gimbal
     safety: {allowed_modes: [GUIDED], autopilot: auto}
+    link: {link_timeout_s: 1.5}        # a fast radio: "link stale" sooner
 """
 from __future__ import annotations
 
@@ -166,6 +167,14 @@ def _safety_section(data, file: str, prefix: str):
     return section_from_dict(SafetyConfig, data, "safety", file)
 
 
+def _link_section(data, file: str, prefix: str):
+    from dmtrack.config import section_from_dict
+
+    from mav.connection import LinkConfig
+
+    return section_from_dict(LinkConfig, data, "link", file)
+
+
 #: --config sections holding nested settings: key -> (AppConfig field it fills, parser(data, file,
 #: prefix) -> frozen config raising ConfigError naming file and field). A section whose key is also a
 #: flag (``detector``) is a section when its value is a mapping, the flag's value otherwise.
@@ -174,6 +183,7 @@ CONFIG_SECTIONS = {
     "detector": ("detector_config", _detector_section),
     "follow": ("follow_settings", _follow_section),
     "safety": ("safety", _safety_section),
+    "link": ("link", _link_section),
 }
 
 
@@ -192,7 +202,7 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         if unknown:
             raise CliError(f"{args.config}: unknown option(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}")
         for key in CONFIG_SECTIONS:
-            if isinstance(data.get(key), dict) or (key in ("telemetry", "safety") and data.get(key) is not None):
+            if isinstance(data.get(key), dict) or (key in ("telemetry", "safety", "link") and data.get(key) is not None):
                 sections[key] = data.pop(key)
         if "mode" in sections.get("follow", {}):
             data["follow"] = sections["follow"]["mode"]     # follow: {mode: gimbal, ...}; --follow wins
@@ -309,10 +319,10 @@ def open_pipeline(cfg: AppConfig, defer_detector: bool = False):
     link = None
     try:
         if cfg.mav:
-            from mav.connection import LinkURLError, MavLink
+            from mav.connection import LinkConfig, LinkURLError, MavLink
 
             try:
-                link = MavLink(cfg.mav, cfg.sysid, cfg.compid)
+                link = MavLink(cfg.mav, cfg.sysid, cfg.compid, config=cfg.link or LinkConfig())
             except (LinkURLError, FileNotFoundError, ValueError, RuntimeError) as exc:
                 raise CliError(f"--mav {cfg.mav}: {exc}") from None
 

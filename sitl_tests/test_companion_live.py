@@ -527,18 +527,20 @@ def test_live_gimbal_follow_stops_when_the_target_is_gone(tmp_path, case):
 
 
 def test_live_gimbal_follow_link_stale(tmp_path):
-    """With the gate's telemetry and heartbeat timeouts raised to 4 s (--config safety:), a silent
-    autopilot is first caught by the link: MavLink.link_ok is False after LinkConfig.link_timeout_s
-    (3 s) without a message, "link stale"."""
+    """With the gate's telemetry and heartbeat timeouts raised to 4 s (--config safety:) and the
+    link's lowered to 1 s (--config link:), a silent autopilot is first caught by the link:
+    MavLink.link_ok is False after LinkConfig.link_timeout_s without a message, "link stale".
+    (With the 3 s default the target itself was sometimes lost first in CI: without telemetry the
+    orbit's camera motion is no longer compensated, and "target lost" comes 2 s after its last match.)"""
     cfg = tmp_path / "c.yaml"
-    cfg.write_text("safety: {telemetry_timeout_s: 4.0, heartbeat_timeout_s: 4.0}\n")
+    cfg.write_text("safety: {telemetry_timeout_s: 4.0, heartbeat_timeout_s: 4.0}\nlink: {link_timeout_s: 1.0}\n")
     ap, proc = run_live(tmp_path, "--follow", "gimbal", "--config", str(cfg))
     try:
         select_and_follow(ap)
         ap.poll(0.3)
         t_silent = time.monotonic()
         ap.silence()
-        check_live_stop(ap, "link stale", t_silent, 3.0 + 1.0, quiet_s=0.5)
+        check_live_stop(ap, "link stale", t_silent, 1.0 + 1.0, quiet_s=0.5)
     finally:
         log = stop(proc)
         ap.close()

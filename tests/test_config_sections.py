@@ -1,4 +1,4 @@
-"""The nested --config sections (telemetry:, follow:, safety:): one scheme, validated with the file
+"""The nested --config sections (telemetry:, follow:, safety:, link:): one scheme, validated with the file
 and the dotted field named; the flat `follow: MODE` key keeps working."""
 from __future__ import annotations
 
@@ -33,6 +33,12 @@ def test_nested_follow_and_safety_sections(tmp_path):
     assert cfg(tmp_path, "follow: {mode: vehicle}\n", "--follow", "gimbal").follow == "gimbal"    # the flag wins
 
 
+def test_link_section(tmp_path):
+    c = cfg(tmp_path, "link: {link_timeout_s: 1.5, reconnect_interval_s: 0.5}\n")
+    assert c.link.link_timeout_s == 1.5 and c.link.reconnect_interval_s == 0.5 and c.link.default_baud == 57600
+    assert cfg(tmp_path, "status_hz: 5\n").link is None        # no section: MavLink's defaults
+
+
 @pytest.mark.parametrize("text, message", [
     ("follow: {mode: gimbal, gimbal: {kp: fast}}\n", "c.yaml: follow.gimbal.kp: expected a number, got 'fast'"),
     ("follow: {gimbal: {max_rate: 30}}\n", "c.yaml: follow.gimbal.max_rate: unknown key"),
@@ -42,6 +48,9 @@ def test_nested_follow_and_safety_sections(tmp_path):
     ("safety: {autopilot: inav}\n", "c.yaml: safety: SafetyConfig.autopilot must be one of auto"),
     ("safety: [1, 2]\n", "c.yaml: safety: expected a mapping"),
     ("telemetry: {capacity: big}\n", "c.yaml: telemetry.capacity: expected a number"),
+    ("link: {link_timeout_s: -1}\n", "c.yaml: link: LinkConfig.link_timeout_s must be >= 0"),
+    ("link: {timeout: 1}\n", "c.yaml: link.timeout: unknown key"),
+    ("link: 3\n", "c.yaml: link: expected a mapping"),
 ])
 def test_bad_sections_name_the_file_and_field(tmp_path, text, message):
     with pytest.raises(CliError) as e:
