@@ -22,10 +22,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pickle
 import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -77,12 +79,13 @@ def make_recording(seed: int, frames: int = 300) -> Path:
 
 
 def replay(rec: Path, out: Path, target: dict | None = None) -> None:
-    """``target``: TargetConfig fields to override (``--target``, for choosing them on tune seeds)."""
+    """``target``: TargetConfig fields to override (``--target``, for choosing them on tune seeds).
+    The Target's inputs (every select / update / release, in order) are saved to
+    ``out/target_inputs.pkl`` for :func:`replay_target` (``--target-only``)."""
     from dataclasses import replace as dc_replace
 
     from companion.app import AppConfig, Companion
     from companion.app_cli import open_pipeline
-    from companion.target import Target
 
     cfg = AppConfig(video=str(rec / "video.mp4"), frame_times=str(rec / "frames.csv"), mav=str(rec / "flight.tlog"),
                     camera=str(rec / "camera.yaml"), detector=f"dets:{rec / 'det.txt'}", out=str(out),
@@ -90,12 +93,110 @@ def replay(rec: Path, out: Path, target: dict | None = None) -> None:
     camera, source, detector, link = open_pipeline(cfg)
     try:
         companion = Companion(cfg, camera, source, detector, link)
-        if target:
-            companion.target = Target(dc_replace(companion.target.config, **target), fps=companion.target._fps)
+        config = dc_replace(companion.target.config, **(target or {}))
+        companion.target = _RecordingTarget(companion, config, fps=companion.target._fps)
         companion.run()
+        with open(out / "target_inputs.pkl", "wb") as f:
+            pickle.dump({"fps": companion.target._fps, "camera": companion.pipeline.camera,
+                         "distorted": companion.pipeline._distorted, "calls": companion.target.calls}, f)
     finally:
         link.close()
         source.close()
+
+
+def _target_class():
+    from companion.target import Target
+
+    return Target
+
+
+class _RecordingTarget:
+    """A Target that also records its inputs (the tracker's output, the pose of each frame as the
+    arguments of its ``locate``, the boxes in the displayed image) so that the Target alone can be
+    replayed on them (:func:`replay_target`) — a threshold sweep then costs no tracker runs."""
+
+    def __new__(cls, companion, config, fps):
+        base = _target_class()
+
+        class Recording(base):
+            def __init__(self):
+                super().__init__(config, fps=fps)
+                self.calls, self._inside = [], False
+
+            def select(self, event, tracks, display, image_size, now=None):
+                self.calls.append(("select", (event, list(tracks), [np.asarray(b) for b in display], image_size, now)))
+                return super().select(event, tracks, display, image_size, now)
+
+            def release(self, reason="stopped by the operator"):
+                if not self._inside:
+                    self.calls.append(("release", (reason,)))
+                return super().release(reason)
+
+            def update(self, tracked, lost, now, *, camera_motion=None, locate=None):
+                r = companion._result
+                geo = None
+                if locate is not None:   # FramePipeline.locate's closure: this frame's pose
+                    cells = dict(zip(locate.__code__.co_freevars, (c.cell_contents for c in locate.__closure__)))
+                    geo = (cells["position"], cells["R"], cells["pose"].height_agl)
+                self.calls.append(("update", (list(tracked), list(lost), now, camera_motion, geo,
+                                              dict(r.display), companion._frame_index)))
+                self._inside = True
+                try:
+                    return super().update(tracked, lost, now, camera_motion=camera_motion, locate=locate)
+                finally:
+                    self._inside = False
+
+        return Recording()
+
+
+def _locator(geolocate_box, camera, position, R, height):
+    def locate(xyxy, pixel_sigma=1.0):
+        return geolocate_box(camera, xyxy, position, R, height, pixel_sigma=pixel_sigma)
+    return locate
+
+
+def replay_target(src: Path, out: Path, target: dict | None = None) -> dict:
+    """The Target alone (this code, ``target`` overrides) on the inputs a replay saved
+    (``src/target_inputs.pkl``): writes ``out/target.csv`` and ``out/summary.json`` (its
+    re-acquisitions) as the full replay would — the same figures when nothing changed."""
+    from dataclasses import replace as dc_replace
+
+    from companion.outputs.target_log import TargetLog
+    from companion.reports import target_box
+    from companion.target import TargetConfig
+    from dmtrack.geometry.geolocate import geolocate_box
+
+    data = pickle.loads((src / "target_inputs.pkl").read_bytes())
+    camera = data["camera"]
+    tgt = _target_class()(dc_replace(TargetConfig(), **(target or {})), fps=data["fps"])
+
+    def display_box(xyxy):
+        if not data["distorted"]:
+            return np.asarray(xyxy, float)
+        from companion.detectors.undistort import distort_boxes
+
+        return distort_boxes(np.asarray(xyxy, float), camera)[0]
+
+    out.mkdir(parents=True, exist_ok=True)
+    log = TargetLog(out / "target.csv")
+    frames = {}
+    for kind, args in data["calls"]:
+        if kind == "select":
+            tgt.select(*args[:4], now=args[4])
+        elif kind == "release":
+            tgt.release(*args)
+        else:
+            tracked, lost, now, H, geo, display, frame = args
+            status = tgt.update(tracked, lost, now, camera_motion=H,
+                                locate=None if geo is None else _locator(geolocate_box, camera, *geo))
+            t = status.track
+            log.write(frame, now, status.state.value, None if t is None else t.track_id,
+                      target_box(status, SimpleNamespace(display=display), display_box), status.reacquired)
+            frames[frame] = True
+    log.close()
+    summary = {"reacquisitions": tgt.reacquisitions, "frames": len(frames)}
+    (out / "summary.json").write_text(json.dumps(summary))
+    return summary
 
 
 def live(rec: Path, out: Path) -> None:
@@ -166,6 +267,9 @@ def main() -> int:
                         "(choosing the Target's thresholds; never reported as a result)")
     p.add_argument("--live", action="store_true", help="also play each recording live over UDP")
     p.add_argument("--rescore", action="store_true", help="score the runs already under bench/out/selection/runs")
+    p.add_argument("--target-only", action="store_true",
+                   help="replay the Target alone on the inputs the replays saved (target_inputs.pkl): a "
+                        "threshold sweep without tracker runs; runs go to runs/<rec>_target<overrides>")
     p.add_argument("--target", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a TargetConfig field in the replays (repeatable; tune seeds only), "
                         "e.g. --target switch_gate=0 (the id-switch rule off)")
@@ -198,7 +302,10 @@ def main() -> int:
         for mode in ("replay", "live") if args.live else ("replay",):
             tag = "".join(f"_{k}={v}" for k, v in sorted(target.items()))
             out = OUT / "runs" / f"{rec.name}_{mode}{tag}"
-            if not (args.rescore and (out / "target.csv").exists()):
+            if args.target_only:
+                out = OUT / "runs" / f"{rec.name}_target{tag}"
+                replay_target(OUT / "runs" / f"{rec.name}_replay", out, target)
+            elif not (args.rescore and (out / "target.csv").exists()):
                 replay(rec, out, target) if mode == "replay" else live(rec, out)
             summary = json.loads((out / "summary.json").read_text())
             for w in score_run(rec, out / "target.csv"):
