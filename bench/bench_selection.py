@@ -98,6 +98,8 @@ def replay(rec: Path, out: Path, target: dict | None = None) -> None:
         companion.run()
         with open(out / "target_inputs.pkl", "wb") as f:
             pickle.dump({"fps": companion.target._fps, "camera": companion.pipeline.camera,
+                         "app_target": {k: getattr(cfg.target_config(), k)   # what AppConfig sets
+                                        for k in ("coast_timeout_s", "lost_timeout_s", "max_target_speed_m_s")},
                          "distorted": companion.pipeline._distorted, "calls": companion.target.calls}, f)
     finally:
         link.close()
@@ -168,7 +170,8 @@ def replay_target(src: Path, out: Path, target: dict | None = None) -> dict:
 
     data = pickle.loads((src / "target_inputs.pkl").read_bytes())
     camera = data["camera"]
-    tgt = _target_class()(dc_replace(TargetConfig(), **(target or {})), fps=data["fps"])
+    config = dc_replace(TargetConfig(), **{**data.get("app_target", {}), **(target or {})})
+    tgt = _target_class()(config, fps=data["fps"])
 
     def display_box(xyxy):
         if not data["distorted"]:
@@ -179,10 +182,10 @@ def replay_target(src: Path, out: Path, target: dict | None = None) -> dict:
 
     out.mkdir(parents=True, exist_ok=True)
     log = TargetLog(out / "target.csv")
-    frames = {}
+    frames, events = {}, []
     for kind, args in data["calls"]:
         if kind == "select":
-            tgt.select(*args[:4], now=args[4])
+            events.append({"event": args[0].kind, "selected": tgt.select(*args[:4], now=args[4])})
         elif kind == "release":
             tgt.release(*args)
         else:
@@ -194,7 +197,7 @@ def replay_target(src: Path, out: Path, target: dict | None = None) -> dict:
                       target_box(status, SimpleNamespace(display=display), display_box), status.reacquired)
             frames[frame] = True
     log.close()
-    summary = {"reacquisitions": tgt.reacquisitions, "frames": len(frames)}
+    summary = {"reacquisitions": tgt.reacquisitions, "frames": len(frames), "selection_events": events}
     (out / "summary.json").write_text(json.dumps(summary))
     return summary
 
@@ -308,26 +311,34 @@ def main() -> int:
             elif not (args.rescore and (out / "target.csv").exists()):
                 replay(rec, out, target) if mode == "replay" else live(rec, out)
             summary = json.loads((out / "summary.json").read_text())
-            for w in score_run(rec, out / "target.csv"):
+            # the k-th selection the companion resolved answers the k-th selecting command: refused
+            # (NOTHING_THERE, the ground station told) when it selected nothing
+            answers = [e["selected"] for e in summary.get("selection_events", []) if e["event"] in ("point", "rect", "id")]
+            for k, w in enumerate(score_run(rec, out / "target.csv")):
                 gaps = [g for g in w.gaps if g[1] - g[0] + 1 >= 3]   # gaps of ≥ 3 frames (0.1 s)
                 rows.append({"rec": rec.name, "mode": mode, "target": w.target_id, "window": [w.first, w.last],
                              "visible": w.visible, "share": w.share,
                              "gaps": len(gaps), "gaps_coasting": float(np.mean([g[2] for g in gaps])) if gaps else None,
                              "gaps_recovered_0.5s": sum(g[3] <= 0.5 for g in gaps),
                              "reacquisitions": summary["reacquisitions"],
+                             "refused": k < len(answers) and answers[k] is None,
                              "reacquired_right": reacquired_right(rec, out / "target.csv", w)})
                 r = rows[-1]
                 print(f"{r['rec']:14s} {mode:6s} target {r['target']:3d} frames {w.first}-{w.last}: "
                       f"{r['share']:.1%} of {w.visible} visible frames; gaps ≥ 0.1 s {r['gaps']} "
                       f"(recovered ≤ 0.5 s: {r['gaps_recovered_0.5s']}); re-acquisitions in the window "
-                      f"{r['reacquired_right'][0]} right / {r['reacquired_right'][1]}",
+                      f"{r['reacquired_right'][0]} right / {r['reacquired_right'][1]}"
+                      f"{'  (selection REFUSED)' if r['refused'] else ''}",
                       flush=True)
     for mode in ("replay", "live"):
         shares = [r["share"] for r in rows if r["mode"] == mode]
         if shares:
+            bar = 0.95 if mode == "replay" else 0.80
+            taken = [r["share"] for r in rows if r["mode"] == mode and not r["refused"]]
             print(f"{mode}: {len(shares)} windows, min {min(shares):.1%}, median {np.median(shares):.1%}, "
-                  f"windows ≥ {95 if mode == 'replay' else 80} %: "
-                  f"{sum(s >= (0.95 if mode == 'replay' else 0.80) for s in shares)}/{len(shares)}")
+                  f"windows ≥ {bar:.0%}: {sum(s >= bar for s in shares)}/{len(shares)} "
+                  f"(refused selections counted as 0 %); of the {len(taken)} selections taken: "
+                  f"{sum(s >= bar for s in taken)}/{len(taken)}")
     (OUT / "results.json").write_text(json.dumps(rows, indent=2))
     return 0
 

@@ -7,7 +7,10 @@ Selection — typed events (:class:`mav.commands.Select`: point / rect / id) thr
 :meth:`Target.select`. Points and rectangles arrive normalised to the *displayed* image (MAVLink
 camera protocol: 0..1 of width/height, a point's radius in image widths); they are compared with
 the tracks' boxes in that same space (the pipeline's distorted "display" boxes), never with
-undistorted ones.
+undistorted ones. A rectangle takes the track of highest IoU with it when that IoU is at least
+``rect_min_iou``; below it the selection is refused (NOTHING_THERE: the ground station is told, the
+previous selection is kept) — a rectangle drawn on an object the tracker does not hold must not
+hand the selection to whichever neighbour it grazes.
 
 Status per frame (CAMERA_TRACKING_STATUS_FLAGS, with the meaning of the closest onboard tracker,
 tridge/AP_CameraGimbal docs/image-tracking.md: "ACTIVE means image-confirmed; ACTIVE|COASTING means
@@ -102,6 +105,8 @@ class TargetState(enum.Enum):
 class TargetConfig:
     """Target settings (all validated; see the module docstring for the rules they enter).
 
+    rect_min_iou            -     a rectangle selects a track only at this IoU with its box or more (higher:
+                                  refuses loose rectangles; lower: takes a neighbour the rectangle grazes)
     coast_timeout_s         s     COASTING at most this long after the last match, then ERROR
     lost_timeout_s          s     released (IDLE) after this long without a match (≥ coast_timeout_s)
     image_gate              boxes image re-acquisition radius, in predicted box diagonals (× (1 + Δt))
@@ -121,6 +126,7 @@ class TargetConfig:
     velocity_min_span_s     s     the fit is reported once its fixes span this long
     """
 
+    rect_min_iou: float = 0.3
     coast_timeout_s: float = 2.0
     lost_timeout_s: float = 10.0
     image_gate: float = 1.0
@@ -144,6 +150,8 @@ class TargetConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"TargetConfig.{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.rect_min_iou, (int, float)) and 0 < self.rect_min_iou <= 1):
+            raise ValueError(f"TargetConfig.rect_min_iou must be in (0, 1], got {self.rect_min_iou!r}")
         for name in ("ground_gate_growth_m_s", "motion_tol_px", "velocity_min_span_s", "switch_gate"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -209,7 +217,7 @@ class Target:
         elif event.kind == "rect":
             rect = np.array([[event.x1 * w, event.y1 * h, event.x2 * w, event.y2 * h]])
             iou = iou_matrix(rect, boxes)[0]
-            k = int(np.argmax(iou)) if iou.max() > 0 else None
+            k = int(np.argmax(iou)) if iou.max() >= self.config.rect_min_iou else None
         elif event.kind == "id":
             ids = [t.track_id for t in tracks]
             k = ids.index(int(event.track_id)) if int(event.track_id) in ids else None

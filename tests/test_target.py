@@ -45,6 +45,19 @@ def test_rectangle_and_id():
     assert tg.select(Select("id", track_id=9), TRACKS, BOXES, (W, H)) is None
 
 
+def test_a_rectangle_that_only_grazes_a_track_is_refused():
+    """IoU by hand: rectangle (100..200)² against a box shifted 50 px right: 5000 / 15000 = 0.33
+    (≥ rect_min_iou 0.3: taken); shifted 60 px: 4000 / 16000 = 0.25 (refused, the old selection kept)."""
+    rect = Select("rect", x1=100 / W, y1=100 / H, x2=200 / W, y2=200 / H)
+    tg = Target()
+    assert tg.select(Select("id", track_id=3), TRACKS, BOXES, (W, H)) == 3
+    grazed = [trk(5, 160, 100, 260, 200)]
+    assert tg.select(rect, grazed, [t.xyxy for t in grazed], (W, H)) is None and tg.selected_id == 3
+    overlapping = [trk(6, 150, 100, 250, 200)]
+    assert tg.select(rect, overlapping, [t.xyxy for t in overlapping], (W, H)) == 6
+    assert Target(TargetConfig(rect_min_iou=0.2)).select(rect, grazed, [t.xyxy for t in grazed], (W, H)) == 5
+
+
 def test_a_click_is_matched_against_the_displayed_boxes_not_the_undistorted_ones():
     """Track 1 is at (100..200) in undistorted pixels but displayed at (300..400) (a lens): a
     click at 350 means track 1, a click at 150 (where only its undistorted box is) nothing."""
@@ -249,7 +262,8 @@ def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
 
 
 @pytest.mark.parametrize("field, value", [("coast_timeout_s", 0.0), ("max_target_speed_m_s", -1.0),
-                                          ("size_ratio", 0.5), ("min_motion_age", 1.5), ("switch_gate", -1.0)])
+                                          ("size_ratio", 0.5), ("min_motion_age", 1.5), ("switch_gate", -1.0),
+                                          ("rect_min_iou", 0.0), ("rect_min_iou", 1.5)])
 def test_config_validated(field, value):
     with pytest.raises(ValueError, match=field):
         TargetConfig(**{field: value})
