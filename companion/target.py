@@ -84,7 +84,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from dmtrack.boxes import iou_matrix
-from dmtrack.types import Track
+from dmtrack.types import Track, TrackState
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +121,9 @@ class TargetConfig:
                                   this many √area of the Target's own prediction from it is an id switch
                                   (0: never) ...
     switch_memory_s         s     ... and from every box it was matched at in this last span
+    switch_after_gap_s      s     the same test (gate × (1 + Δt)) on the tracker's re-match of the id after a
+                                  gap of at most this long (0: every re-match after a gap is trusted; longer:
+                                  refuses more re-matches onto neighbours, and more true ones after long gaps)
     max_target_speed_m_s    m/s   bound of the reported velocity and of a plausible jump between fixes
     velocity_window_s       s     fixes in the velocity fit
     velocity_min_span_s     s     the fit is reported once its fixes span this long
@@ -139,6 +142,7 @@ class TargetConfig:
     prediction_tau_s: float = 0.3
     switch_gate: float = 0.6
     switch_memory_s: float = 0.3
+    switch_after_gap_s: float = 0.0
     max_target_speed_m_s: float = 50.0
     velocity_window_s: float = 1.0
     velocity_min_span_s: float = 0.3
@@ -152,7 +156,8 @@ class TargetConfig:
                 raise ValueError(f"TargetConfig.{name} must be a finite number > 0, got {v!r}")
         if not (isinstance(self.rect_min_iou, (int, float)) and 0 < self.rect_min_iou <= 1):
             raise ValueError(f"TargetConfig.rect_min_iou must be in (0, 1], got {self.rect_min_iou!r}")
-        for name in ("ground_gate_growth_m_s", "motion_tol_px", "velocity_min_span_s", "switch_gate"):
+        for name in ("ground_gate_growth_m_s", "motion_tol_px", "velocity_min_span_s", "switch_gate",
+                     "switch_after_gap_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"TargetConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -231,6 +236,9 @@ class Target:
         self.released_reason = None
         self.last_seen = now
         self._remember(chosen)
+        # a track selected while the tracker coasts it is a prediction, not a measurement: the
+        # id-switch tests have nothing to compare the tracker's next match with
+        self._measured = chosen.state == TrackState.TRACKED
         return self.selected_id
 
     def release(self, reason: str = "stopped by the operator") -> None:
@@ -246,6 +254,7 @@ class Target:
         self._size = None                           # (w, h) of the last matched box
         self._last_track: Track | None = None
         self._frames_unmatched = 0
+        self._measured = False                      # the remembered box is a matched box (not a prediction)
         self.detached = False                       # the selected id switched onto another object
         self._fixes: deque = deque()                # (t, p (3,)) matched ground fixes
         self._velocity = np.full(3, np.nan)
@@ -299,24 +308,31 @@ class Target:
     def _same_object(self, track: Track, now: float, locate: Locate | None) -> bool:
         """Whether the tracker's match of the selected id is still the target's object (module
         docstring, "Id switches")."""
-        if self._box is None or self.config.switch_gate <= 0:
+        if self._box is None or self.config.switch_gate <= 0 or not self._measured:
             return True
         if self.detached:
             # back on the object: inside the re-acquisition gates? (its velocity was spoilt by the
             # wrong match: no motion test)
             return self._fit(track, now, locate, self._ground_prediction(max(0.0, now - self.last_seen))
                              if locate is not None and self.last_seen is not None else None, motion=False) is not None
+        scale = 1.0
         if self._frames_unmatched > 0:
-            return True
+            # the tracker re-matched the id after a gap: checked like a consecutive match with a
+            # gate grown by (1 + Δt), for gaps up to switch_after_gap_s; longer ones are trusted
+            dt = math.inf if self.last_seen is None else max(0.0, now - self.last_seen)
+            if dt > self.config.switch_after_gap_s:
+                return True
+            scale = 1.0 + dt
         # off the prediction, and off every box the target was matched at in the last
         # switch_memory_s (a return from an excursion onto another object is no switch)
-        return not (self._jumped(track.xyxy, self._box) and all(self._jumped(track.xyxy, b) for b in self._recent))
+        return not (self._jumped(track.xyxy, self._box, scale)
+                    and all(self._jumped(track.xyxy, b, scale) for b in self._recent))
 
-    def _jumped(self, box: np.ndarray, pred: np.ndarray) -> bool:
-        """|c_box − c_pred| > switch_gate · √area(pred)."""
+    def _jumped(self, box: np.ndarray, pred: np.ndarray, scale: float = 1.0) -> bool:
+        """|c_box − c_pred| > scale · switch_gate · √area(pred)."""
         b, p = np.asarray(box, float), np.asarray(pred, float)
         d = float(np.hypot(*((b[:2] + b[2:]) / 2 - (p[:2] + p[2:]) / 2)))
-        return d > self.config.switch_gate * math.sqrt(max(p[2] - p[0], 1e-6) * max(p[3] - p[1], 1e-6))
+        return d > scale * self.config.switch_gate * math.sqrt(max(p[2] - p[0], 1e-6) * max(p[3] - p[1], 1e-6))
 
     def _matched(self, track: Track, now: float, locate: Locate | None, reacquired: bool) -> TargetStatus:
         if reacquired:
@@ -327,6 +343,7 @@ class Target:
         self.detached = False
         self.last_seen = now
         self._frames_unmatched = 0
+        self._measured = True
         self._remember(track)
         fix = None if locate is None else locate(track.xyxy, _pixel_sigma(track))
         if fix is not None:

@@ -198,6 +198,42 @@ def test_a_consistent_match_is_no_switch():
         assert s.state == TargetState.TRACKING and not s.predicted and not tg.detached
 
 
+def run_gap_rematch(tg, rematch, gap_frames, selected_state=TrackState.TRACKED):
+    """Target 1 (40 px box at x 100) selected and matched at frame 0, coasted by the tracker for
+    ``gap_frames`` frames, then re-matched by the tracker at ``rematch`` (x1 of the box)."""
+    a = trk(1, 100, 100, 140, 140, state=selected_state)
+    tg.select(Select("id", track_id=1), [a], [a.xyxy], (W, H), now=0.0)
+    if selected_state == TrackState.TRACKED:
+        tg.update([a], [], 0.0)
+    else:
+        tg.update([], [a], 0.0)
+    for k in range(1, gap_frames + 1):
+        tg.update([], [trk(1, 100, 100, 140, 140, TrackState.LOST)], k / 30)
+    return tg.update([trk(1, rematch, 100, rematch + 40, 140)], [], (gap_frames + 1) / 30)
+
+
+def test_a_rematch_after_a_gap_onto_another_object_is_an_id_switch():
+    """After 2 frames coasting (Δt = 0.1 s) the tracker re-matches id 1 30 px away: 0.75 √area >
+    0.6 · (1 + 0.1) = 0.66 √area from the prediction — detached with switch_after_gap_s 0.5,
+    trusted with 0 (every re-match after a gap trusted) or with a gap longer than the setting."""
+    s = run_gap_rematch(Target(TargetConfig(switch_after_gap_s=0.5)), 130, 2)
+    assert s.state == TargetState.COASTING and s.predicted and s.track.xyxy[0] == pytest.approx(100.0)
+    s = run_gap_rematch(Target(TargetConfig(switch_after_gap_s=0.0)), 130, 2)
+    assert s.state == TargetState.TRACKING and s.track.xyxy[0] == 130
+    s = run_gap_rematch(Target(TargetConfig(switch_after_gap_s=0.05)), 130, 2)
+    assert s.state == TargetState.TRACKING and s.track.xyxy[0] == 130
+    # 20 px: 0.5 √area, inside the grown gate: the same object
+    s = run_gap_rematch(Target(TargetConfig(switch_after_gap_s=0.5)), 120, 2)
+    assert s.state == TargetState.TRACKING and s.track.xyxy[0] == 120
+
+
+def test_a_track_selected_while_coasting_is_trusted_on_its_first_match():
+    """Selected while the tracker coasts it, the remembered box is the tracker's prediction, not a
+    measurement: the first match (30 px away) is taken, not called an id switch."""
+    s = run_gap_rematch(Target(TargetConfig(switch_after_gap_s=0.5)), 130, 2, selected_state=TrackState.LOST)
+    assert s.state == TargetState.TRACKING and s.track.xyxy[0] == 130 and not s.predicted
+
+
 def ground_locate(metres_per_px):
     """A nadir-like geometry: ground NED = pixel centre × scale (fixed pose)."""
     def locate(xyxy, sigma=1.0):
@@ -263,7 +299,8 @@ def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
 
 @pytest.mark.parametrize("field, value", [("coast_timeout_s", 0.0), ("max_target_speed_m_s", -1.0),
                                           ("size_ratio", 0.5), ("min_motion_age", 1.5), ("switch_gate", -1.0),
-                                          ("rect_min_iou", 0.0), ("rect_min_iou", 1.5)])
+                                          ("rect_min_iou", 0.0), ("rect_min_iou", 1.5),
+                                          ("switch_after_gap_s", -0.1)])
 def test_config_validated(field, value):
     with pytest.raises(ValueError, match=field):
         TargetConfig(**{field: value})
