@@ -281,7 +281,10 @@ def main() -> int:
     for item in args.target:
         key, _, value = item.partition("=")
         try:
-            target[key] = type(getattr(TargetConfig(), key))(value)
+            kind = type(getattr(TargetConfig(), key))
+            if kind is bool and value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(value)
+            target[key] = value.lower() in ("true", "1") if kind is bool else kind(value)
         except (AttributeError, ValueError):
             p.error(f"--target {item}: not FIELD=VALUE with a TargetConfig field")
     if "-" in args.seeds:

@@ -54,11 +54,19 @@ taken (the Target coasts on its own prediction, COASTING then ERROR by the same 
 ``predicted``), and re-acquisition is open at once, as if the tracker had dropped the id; the
 target's object typically comes back as a new track, born at the prediction. The detached id
 itself is taken back only by a match that passes the re-acquisition gates above (all but the age:
-the tracker brought the id back onto the object). After a gap (the id coasting in the tracker)
-the tracker's own re-match is trusted as it is: when the tracker re-matches the id nothing changes.
-Defaults (tune seeds 1000-1010, bench/RESULTS_selection.md): clean consecutive matches move at
-most 0.29 √area from the prediction, so switch_gate = 0.6; a memory of 0.1 s mistook a return
-from a 3-frame excursion for a switch, 0.3 s does not. A gradual drift of the id onto a
+the tracker brought the id back onto the object) and, with ``switch_strict_return``, lies within
+the jump gate of the prediction grown with the time since the last match,
+``|c(box) − c(pred)| ≤ switch_gate · √area(pred) · (1 + Δt)`` — the re-acquisition gate (a box
+diagonal, or 4 m on the ground) is wide enough to take back the neighbour the id switched onto.
+After a gap (the id coasting in the tracker) the tracker's own re-match is trusted as it is
+(``switch_after_gap_s`` = 0): when the tracker re-matches the id nothing changes. A track selected
+while the tracker coasts it has no measured box yet: its first match is never called a switch.
+Defaults (bench/RESULTS_selection.md): clean consecutive matches move at most 0.29 √area from the
+prediction (tune seeds 1000-1010), so switch_gate = 0.6; a memory of 0.1 s mistook a return from a
+3-frame excursion for a switch, 0.3 s does not; on tune seeds 1000-1040 (82 windows) the strict
+return lifts hover_1027 / 8 from 74 to 98 % and hover_1036 / 3 from 32 to 93 % and lowers none,
+while checking re-matches after gaps of up to 0.2 / 0.5 s changes nothing / trades one window
+for another. A gradual drift of the id onto a
 neighbour that overlaps the target (two objects crossing) passes every such test: without
 appearance it cannot be told from the target.
 
@@ -121,6 +129,8 @@ class TargetConfig:
                                   this many √area of the Target's own prediction from it is an id switch
                                   (0: never) ...
     switch_memory_s         s     ... and from every box it was matched at in this last span
+    switch_strict_return    bool  a detached id is taken back only when it also passes the jump test against the
+                                  prediction (gate × (1 + Δt)); False: the re-acquisition gates alone (looser)
     switch_after_gap_s      s     the same test (gate × (1 + Δt)) on the tracker's re-match of the id after a
                                   gap of at most this long (0: every re-match after a gap is trusted; longer:
                                   refuses more re-matches onto neighbours, and more true ones after long gaps)
@@ -143,6 +153,7 @@ class TargetConfig:
     switch_gate: float = 0.6
     switch_memory_s: float = 0.3
     switch_after_gap_s: float = 0.0
+    switch_strict_return: bool = True
     max_target_speed_m_s: float = 50.0
     velocity_window_s: float = 1.0
     velocity_min_span_s: float = 0.3
@@ -165,6 +176,8 @@ class TargetConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"TargetConfig.{name} must be an integer >= 0, got {v!r}")
+        if not isinstance(self.switch_strict_return, bool):
+            raise ValueError(f"TargetConfig.switch_strict_return must be true or false, got {self.switch_strict_return!r}")
         if self.size_ratio < 1:
             raise ValueError(f"TargetConfig.size_ratio must be >= 1, got {self.size_ratio!r}")
         if self.velocity_min_span_s >= self.velocity_window_s:
@@ -312,9 +325,13 @@ class Target:
             return True
         if self.detached:
             # back on the object: inside the re-acquisition gates? (its velocity was spoilt by the
-            # wrong match: no motion test)
-            return self._fit(track, now, locate, self._ground_prediction(max(0.0, now - self.last_seen))
+            # wrong match: no motion test) — with switch_strict_return, also no jump from the
+            # prediction (gate × (1 + Δt)): the loose re-acquisition gate takes a neighbour back
+            back = self._fit(track, now, locate, self._ground_prediction(max(0.0, now - self.last_seen))
                              if locate is not None and self.last_seen is not None else None, motion=False) is not None
+            if back and self.config.switch_strict_return and self.last_seen is not None:
+                back = not self._jumped(track.xyxy, self._box, 1.0 + max(0.0, now - self.last_seen))
+            return back
         scale = 1.0
         if self._frames_unmatched > 0:
             # the tracker re-matched the id after a gap: checked like a consecutive match with a
@@ -332,7 +349,8 @@ class Target:
         """|c_box − c_pred| > scale · switch_gate · √area(pred)."""
         b, p = np.asarray(box, float), np.asarray(pred, float)
         d = float(np.hypot(*((b[:2] + b[2:]) / 2 - (p[:2] + p[2:]) / 2)))
-        return d > scale * self.config.switch_gate * math.sqrt(max(p[2] - p[0], 1e-6) * max(p[3] - p[1], 1e-6))
+        root = math.sqrt(max(p[2] - p[0], 1e-6) * max(p[3] - p[1], 1e-6))
+        return d > scale * self.config.switch_gate * root
 
     def _matched(self, track: Track, now: float, locate: Locate | None, reacquired: bool) -> TargetStatus:
         if reacquired:

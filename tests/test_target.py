@@ -177,6 +177,24 @@ def test_a_one_frame_jump_of_the_id_is_taken_back_when_it_returns():
     assert tg.selected_id == 1 and tg.reacquisitions == 0
 
 
+def test_a_detached_id_is_taken_back_only_at_the_prediction():
+    """Id 1 jumps 200 px away at frame 5 (detached), then at frame 6 returns 30 px from the
+    prediction: inside the re-acquisition image gate (1 · 56.6 px diagonal · (1 + 0.067 s) =
+    60 px) but off the jump gate (0.6 · 40 px · 1.067 = 25.6 px) — a neighbour, not the object:
+    with switch_strict_return it stays detached (the new track 7 at the prediction takes over at
+    frame 7); without, the loose gate takes the neighbour back."""
+    path = {5: (300, 100, 340, 140), 6: (130, 100, 170, 140)}
+    strict = run_switch(Target(), lambda k: path.get(k, (130, 100, 170, 140)), frames=8)
+    assert strict[6].state == TargetState.COASTING and strict[6].predicted
+    assert strict[7].reacquired and strict[7].track.track_id == 7
+    loose = run_switch(Target(TargetConfig(switch_strict_return=False)),
+                       lambda k: path.get(k, (130, 100, 170, 140)), frames=8)
+    assert loose[6].state == TargetState.TRACKING and loose[6].track.track_id == 1 and loose[6].track.xyxy[0] == 130
+    # 20 px (0.5 √area) from the prediction: the object itself, taken back either way
+    back = run_switch(Target(), lambda k: (300, 100, 340, 140) if k == 5 else (120, 100, 160, 140), frames=7)
+    assert back[6].state == TargetState.TRACKING and back[6].track.track_id == 1
+
+
 def test_a_return_from_a_short_excursion_onto_a_neighbour_is_no_switch():
     """The id slides 0.5 √area a frame onto a neighbour (each step inside switch_gate 0.6), then
     returns to the target in one step (1.0 √area off the prediction): the return lies on a box the
@@ -300,7 +318,7 @@ def test_a_jump_faster_than_the_bound_restarts_the_velocity_fit():
 @pytest.mark.parametrize("field, value", [("coast_timeout_s", 0.0), ("max_target_speed_m_s", -1.0),
                                           ("size_ratio", 0.5), ("min_motion_age", 1.5), ("switch_gate", -1.0),
                                           ("rect_min_iou", 0.0), ("rect_min_iou", 1.5),
-                                          ("switch_after_gap_s", -0.1)])
+                                          ("switch_after_gap_s", -0.1), ("switch_strict_return", 1)])
 def test_config_validated(field, value):
     with pytest.raises(ValueError, match=field):
         TargetConfig(**{field: value})
