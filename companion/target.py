@@ -10,7 +10,8 @@ the tracks' boxes in that same space (the pipeline's distorted "display" boxes),
 undistorted ones. A rectangle takes the track of highest IoU with it when that IoU is at least
 ``rect_min_iou``; below it the selection is refused (NOTHING_THERE: the ground station is told, the
 previous selection is kept) — a rectangle drawn on an object the tracker does not hold must not
-hand the selection to whichever neighbour it grazes.
+hand the selection to whichever neighbour it grazes (tune seeds 1000-1040, 40 rectangles: the best
+track's IoU 0.50-0.95, the second best at most 0.23).
 
 Status per frame (CAMERA_TRACKING_STATUS_FLAGS, with the meaning of the closest onboard tracker,
 tridge/AP_CameraGimbal docs/image-tracking.md: "ACTIVE means image-confirmed; ACTIVE|COASTING means
