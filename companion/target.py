@@ -7,7 +7,9 @@ Selection — typed events (:class:`mav.commands.Select`: point / rect / id) thr
 :meth:`Target.select`. Points and rectangles arrive normalised to the *displayed* image (MAVLink
 camera protocol: 0..1 of width/height, a point's radius in image widths); they are compared with
 the tracks' boxes in that same space (the pipeline's distorted "display" boxes), never with
-undistorted ones. A rectangle takes the track of highest IoU with it when that IoU is at least
+undistorted ones. A point inside several boxes takes the smallest, among the tracks matched in
+this frame when it is inside one (a coasting track's box is a prediction that may lie over the
+object the operator sees: tune, oblique_1019 / 39). A rectangle takes the track of highest IoU with it when that IoU is at least
 ``rect_min_iou``; below it the selection is refused (NOTHING_THERE: the ground station is told, the
 previous selection is kept) — a rectangle drawn on an object the tracker does not hold must not
 hand the selection to whichever neighbour it grazes (tune seeds 1000-1040, 40 rectangles: the best
@@ -232,7 +234,8 @@ class Target:
         w, h = image_size
         boxes = np.array([np.asarray(b, float) for b in display]).reshape(-1, 4)
         if event.kind == "point":
-            k = _point_choice(boxes, event.x * w, event.y * h, event.radius * w)
+            k = _point_choice(boxes, event.x * w, event.y * h, event.radius * w,
+                              np.array([t.state == TrackState.TRACKED for t in tracks]))
         elif event.kind == "rect":
             rect = np.array([[event.x1 * w, event.y1 * h, event.x2 * w, event.y2 * h]])
             iou = iou_matrix(rect, boxes)[0]
@@ -451,10 +454,14 @@ class Target:
         self._velocity = v if speed <= c.max_target_speed_m_s else v * (c.max_target_speed_m_s / speed)
 
 
-def _point_choice(boxes: np.ndarray, px: float, py: float, radius_px: float) -> int | None:
-    """The box containing the point (the smallest when several), else the nearest box centre
-    within ``radius_px``; None when there is none."""
+def _point_choice(boxes: np.ndarray, px: float, py: float, radius_px: float,
+                  matched: np.ndarray | None = None) -> int | None:
+    """The box containing the point (the smallest when several; a track matched in this frame
+    before a coasting one, whose box is only the tracker's prediction), else the nearest box
+    centre within ``radius_px``; None when there is none."""
     inside = (boxes[:, 0] <= px) & (px <= boxes[:, 2]) & (boxes[:, 1] <= py) & (py <= boxes[:, 3])
+    if matched is not None and (inside & matched).any():
+        inside = inside & matched
     if inside.any():
         area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
         return int(np.argmin(np.where(inside, area, np.inf)))

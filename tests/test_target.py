@@ -29,6 +29,15 @@ def test_point_inside_picks_the_smallest_containing_box():
     assert tg.select(point(300, 300), TRACKS, BOXES, (W, H)) == 2
 
 
+def test_a_point_prefers_a_matched_track_over_a_coasting_prediction():
+    """(175, 175) is inside coasting track 4 (the smaller box) and matched track 2: the matched one
+    is taken; (120, 120), inside only the coasting box, still selects it."""
+    tracks = [trk(4, 100, 100, 200, 200, TrackState.LOST), trk(2, 150, 150, 400, 400)]
+    boxes = [t.xyxy for t in tracks]
+    assert Target().select(point(175, 175), tracks, boxes, (W, H)) == 2
+    assert Target().select(point(120, 120), tracks, boxes, (W, H)) == 4
+
+
 def test_point_outside_takes_nearest_centre_within_radius_and_keeps_the_old_one_otherwise():
     tg = Target()
     # (560, 320) is 60 px from track 3's centre (620, 320); radius 0.1 * 640 = 64 px
