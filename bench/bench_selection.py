@@ -314,6 +314,10 @@ def main() -> int:
             elif not (args.rescore and (out / "target.csv").exists()):
                 replay(rec, out, target) if mode == "replay" else live(rec, out)
             summary = json.loads((out / "summary.json").read_text())
+            expected = int(json.loads((rec / "meta.json").read_text())["frames"])
+            if int(summary.get("frames", expected)) < expected:   # a video cut short scores as lost frames
+                print(f"WARNING {rec.name} {mode}: {summary['frames']} of {expected} frames processed "
+                      f"(recording incomplete? delete {rec} and run again)", flush=True)
             # the k-th selection the companion resolved answers the k-th selecting command: refused
             # (NOTHING_THERE, the ground station told) when it selected nothing
             answers = [e["selected"] for e in summary.get("selection_events", []) if e["event"] in ("point", "rect", "id")]
