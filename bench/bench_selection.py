@@ -2,6 +2,8 @@
 
     python bench/bench_selection.py                          # seeds 2000-2005 (test split), replay
     python bench/bench_selection.py --seeds 2000-2011 --live # also played live over UDP
+    python bench/bench_selection.py --seeds 1000-1040 --target-only --target switch_gate=0.5
+                                     # the Target alone on the inputs the replays saved (tune sweeps)
 
 Per seed (test split 2000-2999, never used for tuning): the generator (``python -m
 companion.sim.cli``, preset cycling orbit / hover / oblique, 300 frames 640x360) makes the
