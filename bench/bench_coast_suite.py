@@ -33,6 +33,8 @@ VARIANTS: dict[str, dict] = {
     "deform": {"motion": "deform", "fusion": "gate"},
     "deform-lost": {"motion": "deform", "fusion": "gate", "model_max_since": 30},
     "deform-lost-sigma": {"motion": "deform", "fusion": "gate", "model_max_since": 30, "lost_gate": "sigma"},
+    "kalman-rec": {"motion": "kalman", "lost_recovery": "sigma"},
+    "deform-rec": {"motion": "deform", "fusion": "gate", "model_max_since": 30, "lost_recovery": "sigma"},
 }
 
 

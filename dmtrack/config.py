@@ -115,6 +115,17 @@ class TrackerConfig:
                         9.21, which doubled identity switches: bench/RESULTS_coast.md)
       lost_gate_weight  weight of the σ likelihood in a lost pair's score (0, chosen on tune: IoU
                         alone; 0.5 let lost tracks take the tracked tracks' detections)
+      lost_recovery     "none" | "sigma": after the main stages, the confirmed tracks still
+                        unmatched take the high-score detections left over when the detection's
+                        centre is within recovery_chi2 of the predicted centre in σ units (the
+                        model's σ, or the Kalman σ² + R) and its height within recovery_size_ratio;
+                        nearest in σ units first. Unlike lost_gate it never competes with a
+                        tracked track's IoU match; it takes detections that would start new tracks
+      recovery_chi2     d² bound of the recovery gate: wider recovers more lost tracks and
+                        absorbs more newcomers into old identities
+      recovery_size_ratio  largest height ratio (either way) a recovered detection may have
+      recovery_tracks   "lost": only tracks already lost; "confirmed": also tracked tracks that
+                        missed this frame's IoU gate (fast or turning objects)
     Kalman noise (dmtrack.kalman):
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
@@ -146,6 +157,10 @@ class TrackerConfig:
     lost_gate: str = "iou"
     lost_gate_chi2: float = 4.0
     lost_gate_weight: float = 0.0
+    lost_recovery: str = "none"
+    recovery_chi2: float = 9.21
+    recovery_size_ratio: float = 1.5
+    recovery_tracks: str = "lost"
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     kalman_noise: str = "height"
@@ -178,6 +193,8 @@ _CHOICES = {
     "report": ("posterior", "detection"),
     "uam_sigma": ("prediction", "innovation"),
     "lost_gate": ("iou", "sigma"),
+    "lost_recovery": ("none", "sigma"),
+    "recovery_tracks": ("lost", "confirmed"),
 }
 _UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
                   "match_iou_new", "duplicate_iou", "lost_gate_weight")
@@ -207,6 +224,9 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
             raise ConfigError(f"{source}: field '{name}' must be one of {', '.join(valid)}; got {getattr(cfg, name)!r}")
     if cfg.low_score > cfg.high_score:
         raise ConfigError(f"{source}: low_score ({cfg.low_score}) must not exceed high_score ({cfg.high_score})")
+    if cfg.recovery_chi2 <= 0 or cfg.recovery_size_ratio < 1:
+        raise ConfigError(f"{source}: recovery_chi2 > 0 and recovery_size_ratio >= 1 are required, got "
+                          f"{cfg.recovery_chi2} and {cfg.recovery_size_ratio}")
     if cfg.model_max_since < 1 or cfg.lost_gate_chi2 <= 0:
         raise ConfigError(f"{source}: model_max_since >= 1 and lost_gate_chi2 > 0 are required, got "
                           f"{cfg.model_max_since} and {cfg.lost_gate_chi2}")

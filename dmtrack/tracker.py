@@ -145,6 +145,10 @@ class Tracker:
         # 5. Unconfirmed (newborn) tracks against the remaining high-score detections.
         if cfg.unconfirmed_stage == "after":
             _, rest_high = self._match(unconfirmed, rest_high, cfg.match_iou_new, matched_det)
+        # 5b. Recovery (lost_recovery="sigma"): confirmed tracks still unmatched against the high-score
+        #     detections left, gated in σ units of the predicted centre and by size.
+        if cfg.lost_recovery == "sigma":
+            rest_high = self._recover(rest_high, matched_det)
 
         # 6. Kalman update of the matched tracks; the rest keep their prediction.
         self._update_matched(matched_det, dets)
@@ -277,30 +281,69 @@ class Tracker:
             (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
         )
         self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None
-        self._lost_ok = self._lost_gate(predicted, dets) if cfg.lost_gate == "sigma" else None
+        self._d2 = self._ratio = None
+        if cfg.lost_gate == "sigma" or cfg.lost_recovery == "sigma":
+            self._d2, self._ratio = self._sigma_distance(predicted, dets)
+        self._lost_ok = self._lost_gate() if cfg.lost_gate == "sigma" else None
 
-    def _lost_gate(self, predicted: np.ndarray, dets: Detections) -> np.ndarray:
-        """lost_gate="sigma" (TrackerConfig): lost-track pairs allowed by the σ gate (N, M); their
-        score becomes max(IoU, w exp(-d²/2)). d² = Σ_xy (c_det - c_pred)² / σ̄², σ̄ the prediction's σ
-        (the model's, trained against the detection) or, for a Kalman prediction, sqrt(σ² + σ_R²);
-        the score term is weighted by lost_gate_weight."""
+    def _sigma_distance(self, predicted: np.ndarray, dets: Detections) -> tuple[np.ndarray, np.ndarray]:
+        """Every (track, detection) pair's centre distance in σ units and height ratio, (N, M) each:
+
+            d² = Σ_{x,y} (c_det - c_pred)² / σ̄²        ratio = h_det / h_pred
+
+        σ̄ is the prediction's σ: the model's for the rows it predicted (its σ head is trained
+        against the next detection), sqrt(σ_kal² + σ_R²) for a Kalman prediction (prior spread plus
+        the detector's noise R, the innovation of the position)."""
+        t = self._tracks
+        sig2 = t.sigma ** 2  # (N, 2)
+        kalman = np.ones(len(t), bool) if self._model_rows is None else ~self._model_rows
+        if kalman.any():
+            sig2[kalman] += np.diagonal(self.kf.measurement_noise(t.mean[kalman]), axis1=1, axis2=2)[:, :2]
+        z = xyxy_to_state(dets.xyxy)  # (M, 4)
+        d2 = (((z[None, :, :2] - predicted[:, None, :2]) ** 2) / np.maximum(sig2, 1e-12)[:, None, :]).sum(-1)
+        ratio = z[None, :, 3] / np.maximum(predicted[:, None, 3], 1e-6)
+        return d2, ratio
+
+    def _lost_gate(self) -> np.ndarray:
+        """lost_gate="sigma" (TrackerConfig): lost-track pairs allowed by the σ gate (N, M), d² <=
+        lost_gate_chi2 and the height within a factor 2 (`_sigma_distance`); their score becomes
+        max(score, w exp(-d²/2)), w = lost_gate_weight."""
         t = self._tracks
         ok = np.zeros(self._iou.shape, bool)
         lost = np.flatnonzero(t.state == TrackState.LOST)
-        if not len(lost) or not len(dets):
+        if not len(lost) or not self._iou.shape[1]:
             return ok
-        sig2 = t.sigma[lost] ** 2  # (L, 2)
-        kalman = np.ones(len(lost), bool) if self._model_rows is None else ~self._model_rows[lost]
-        if kalman.any():
-            r = np.diagonal(self.kf.measurement_noise(t.mean[lost[kalman]]), axis1=1, axis2=2)[:, :2]
-            sig2[kalman] += r
-        z = xyxy_to_state(dets.xyxy)  # (M, 4)
-        d2 = (((z[None, :, :2] - predicted[lost, None, :2]) ** 2) / sig2[:, None, :]).sum(-1)  # (L, M)
-        ratio = z[None, :, 3] / np.maximum(predicted[lost, None, 3], 1e-6)
+        d2, ratio = self._d2[lost], self._ratio[lost]
         ok[lost] = (d2 <= self.config.lost_gate_chi2) & (ratio >= 0.5) & (ratio <= 2.0)
         like = self.config.lost_gate_weight * np.exp(-0.5 * d2)
         self._score[lost] = np.where(ok[lost], np.maximum(self._score[lost], like), self._score[lost])
         return ok
+
+    def _recover(self, det_idx: np.ndarray, matched_det: np.ndarray) -> np.ndarray:
+        """lost_recovery="sigma": a stage after the main matching. Candidates are the confirmed
+        tracks left unmatched (recovery_tracks="lost": only those already lost, of any age;
+        "confirmed": also the tracked ones that missed this frame) and the given detections (the
+        high-score ones no track took). A pair is allowed when d² <= recovery_chi2 and
+        1/r <= h_det/h_pred <= r, r = recovery_size_ratio (`_sigma_distance`), and the classes
+        agree (class_aware); the assignment minimises Σ d², the nearest in σ units. Running after
+        the main stages, it never takes a detection a tracked track matched by IoU.
+        Returns the detections left for births."""
+        cfg, t = self.config, self._tracks
+        cand = (matched_det < 0) & t.confirmed
+        if cfg.recovery_tracks == "lost":
+            cand &= t.state == TrackState.LOST
+        rows = np.flatnonzero(cand)
+        if not len(rows) or not len(det_idx):
+            return det_idx
+        block = np.ix_(rows, det_idx)
+        d2, ratio = self._d2[block], self._ratio[block]
+        r = cfg.recovery_size_ratio
+        allowed = (d2 <= cfg.recovery_chi2) & (ratio >= 1.0 / r) & (ratio <= r)
+        if self._same_class is not None:
+            allowed &= self._same_class[block]
+        pairs, _, rest_d = assign(-d2, allowed)
+        matched_det[rows[pairs[:, 0]]] = det_idx[pairs[:, 1]]
+        return det_idx[rest_d]
 
     def _match(self, track_idx, det_idx, min_iou, matched_det):
         """Associate the given tracks with the given detections; records matches in matched_det.

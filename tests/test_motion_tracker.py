@@ -87,3 +87,89 @@ def test_sigma_gate_uses_the_predicted_sigma():
     assert after != before
     before, after = _run(Probe(sigma=100.0), cfg.replace(lost_gate="iou"), 200.0)
     assert after != before
+
+
+# --- the recovery stage (lost_recovery="sigma", dmtrack.tracker._recover) -------------------------
+_REC = TrackerConfig(model_max_since=30, frame_rate=30, lost_recovery="sigma")
+
+
+def _run_dets(model, cfg, after):
+    """As _run, but the detections after the gap (frame 16) are the rows `after` (K, 6);
+    -> (id before the gap, {id: box} reported on frame 16)."""
+    tr = Tracker(cfg, motion_model=model)
+    out = None
+    for f in range(1, 17):
+        dets = _det(100 + 10 * f) if f <= 10 else (np.zeros((0, 6)) if f <= 15 else after)
+        tracks = tr.update(dets)
+        if f == 10:
+            before = tracks[0].track_id
+        out = {t.track_id: t.xyxy for t in tracks}
+    return before, out
+
+
+def test_recovery_gate_in_sigma_units_by_hand():
+    """Model box at cx = 200, σ = 10 px per axis (no R: the model's σ); a 20 px detection 25 px to
+    the right has IoU 0 (no main-stage match) and d² = 25² / 10² = 6.25 <= 9.21: recovered; at
+    35 px d² = 12.25 > 9.21: a new track. With lost_recovery="none" neither is recovered."""
+    stop = np.array([200.0, 100.0, 1.0, 20.0])
+    before, out = _run_dets(Probe(fixed=stop, sigma=10.0), _REC, _det(225.0))
+    assert list(out) == [before]
+    before, out = _run_dets(Probe(fixed=stop, sigma=10.0), _REC, _det(235.0))
+    assert before not in out
+    before, out = _run_dets(Probe(fixed=stop, sigma=10.0), _REC.replace(lost_recovery="none"), _det(225.0))
+    assert before not in out
+    # the bound is recovery_chi2: 12.25 passes at 13
+    before, out = _run_dets(Probe(fixed=stop, sigma=10.0), _REC.replace(recovery_chi2=13.0), _det(235.0))
+    assert list(out) == [before]
+
+
+def test_recovery_size_ratio_by_hand():
+    """Same gate, d² = 6.25; heights 28 / 20 = 1.4 <= 1.5 pass, 32 / 20 = 1.6 does not (IoU of the
+    32 px box with the predicted one 20 / 1404 < 0.1, so the main stage cannot take it either)."""
+    stop = np.array([200.0, 100.0, 1.0, 20.0])
+    before, out = _run_dets(Probe(fixed=stop, sigma=10.0), _REC, _det(225.0, s=28.0))
+    assert list(out) == [before]
+    before, out = _run_dets(Probe(fixed=stop, sigma=10.0), _REC, _det(225.0, s=32.0))
+    assert before not in out
+
+
+class AnisoProbe(Probe):
+    """Kalman prior for tracks matched last frame; lost ones (k > 1) at `fixed` with σ = (σx, σy)."""
+
+    def __init__(self, fixed, sigma_xy):
+        super().__init__(fixed=fixed)
+        self.sigma_xy = np.asarray(sigma_xy, float)
+
+    def predict(self, histories, lengths, kalman_state, kalman_sigma, since=None, missing=None):
+        state, sig = kalman_state.copy(), kalman_sigma.copy()
+        lost = np.asarray(since) > 1
+        state[lost, :4] = self.fixed
+        sig[lost, :2] = self.sigma_xy
+        return state, sig
+
+
+def test_recovery_takes_the_nearest_in_sigma_units_not_pixels():
+    """σ = (10, 40) px: a detection 25 px right (d² = 6.25) and one 40 px down (d² = 1.0), both IoU 0
+    with the predicted box; the one 40 px away in pixels is nearest in σ units and continues the id."""
+    stop = np.array([200.0, 100.0, 1.0, 20.0])
+    after = np.concatenate([_det(225.0), _det(200.0, cy=140.0)])
+    before, out = _run_dets(AnisoProbe(stop, (10.0, 40.0)), _REC, after)
+    assert list(out) == [before]
+    np.testing.assert_allclose(out[before], [190.0, 130.0, 210.0, 150.0])
+
+
+def test_recovery_never_takes_a_tracked_tracks_detection():
+    """A static object A at cx = 120 is detected every frame; B's lost prediction lands 15 px from A's
+    detection with σ = 20 px (d² = 0.56: inside the gate). A keeps its detection (main stage, IoU),
+    B stays lost; with recovery_tracks="confirmed" too."""
+    stop = np.array([135.0, 300.0, 1.0, 20.0])
+    a = _det(120.0, cy=300.0)
+    for cfg in (_REC, _REC.replace(recovery_tracks="confirmed")):
+        tr = Tracker(cfg, motion_model=AnisoProbe(stop, (20.0, 20.0)))
+        for f in range(1, 17):
+            b = _det(100 + 10 * f) if f <= 10 else np.zeros((0, 6))
+            tracks = tr.update(np.concatenate([a, b]))
+            if f == 10:
+                id_a = [t.track_id for t in tracks if t.xyxy[1] > 200][0]
+        assert [t.track_id for t in tracks] == [id_a]
+        assert len(tr.lost_tracks()) == 1
