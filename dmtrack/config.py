@@ -126,6 +126,13 @@ class TrackerConfig:
       recovery_size_ratio  largest height ratio (either way) a recovered detection may have
       recovery_tracks   "lost": only tracks already lost; "confirmed": also tracked tracks that
                         missed this frame's IoU gate (fast or turning objects)
+      recovery_newborn  the recovery may take a newborn's (unconfirmed, one frame old) detection:
+                        an object that reappears away from its prediction is born as a new track
+                        on its first frame and takes the detection by IoU from then on, so a lost
+                        identity must win it then; the cost is a newcomer near a lost track
+                        inheriting its identity
+      recovery_low      the recovery may also take low-score detections no track took (a
+                        reappearing object is often half-occluded and scored low)
     Kalman noise (dmtrack.kalman):
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
@@ -161,6 +168,8 @@ class TrackerConfig:
     recovery_chi2: float = 9.21
     recovery_size_ratio: float = 1.5
     recovery_tracks: str = "lost"
+    recovery_newborn: bool = False
+    recovery_low: bool = False
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     kalman_noise: str = "height"

@@ -148,7 +148,7 @@ class Tracker:
         # 5b. Recovery (lost_recovery="sigma"): confirmed tracks still unmatched against the high-score
         #     detections left, gated in σ units of the predicted centre and by size.
         if cfg.lost_recovery == "sigma":
-            rest_high = self._recover(rest_high, matched_det)
+            rest_high = self._recover(rest_high, matched_det, dets.scores)
 
         # 6. Kalman update of the matched tracks; the rest keep their prediction.
         self._update_matched(matched_det, dets)
@@ -319,31 +319,44 @@ class Tracker:
         self._score[lost] = np.where(ok[lost], np.maximum(self._score[lost], like), self._score[lost])
         return ok
 
-    def _recover(self, det_idx: np.ndarray, matched_det: np.ndarray) -> np.ndarray:
+    def _recover(self, det_idx: np.ndarray, matched_det: np.ndarray, scores: np.ndarray) -> np.ndarray:
         """lost_recovery="sigma": a stage after the main matching. Candidates are the confirmed
         tracks left unmatched (recovery_tracks="lost": only those already lost, of any age;
-        "confirmed": also the tracked ones that missed this frame) and the given detections (the
-        high-score ones no track took). A pair is allowed when d² <= recovery_chi2 and
+        "confirmed": also the tracked ones that missed this frame) and the detections in `det_idx`
+        (the high-score ones no track took), plus with recovery_newborn the detections a newborn
+        (unconfirmed, born last frame) took in the main stages — a lost identity outranks a
+        one-frame-old track, which then dies unmatched — and with recovery_low the low-score
+        detections (>= low_score) no track took. A pair is allowed when d² <= recovery_chi2 and
         1/r <= h_det/h_pred <= r, r = recovery_size_ratio (`_sigma_distance`), and the classes
-        agree (class_aware); the assignment minimises Σ d², the nearest in σ units. Running after
-        the main stages, it never takes a detection a tracked track matched by IoU.
-        Returns the detections left for births."""
+        agree (class_aware); the assignment minimises Σ d², the nearest in σ units. It never takes
+        a detection a confirmed track matched. Returns the detections of `det_idx` left for births.
+        """
         cfg, t = self.config, self._tracks
         cand = (matched_det < 0) & t.confirmed
         if cfg.recovery_tracks == "lost":
             cand &= t.state == TrackState.LOST
         rows = np.flatnonzero(cand)
-        if not len(rows) or not len(det_idx):
+        pool = [det_idx]
+        if cfg.recovery_newborn:
+            pool.append(matched_det[(matched_det >= 0) & ~t.confirmed])
+        if cfg.recovery_low:
+            free = np.ones(len(scores), bool)
+            free[matched_det[matched_det >= 0]] = False
+            pool.append(np.flatnonzero(free & (scores >= cfg.low_score) & (scores < cfg.high_score)))
+        pool = np.concatenate(pool).astype(np.int64)
+        if not len(rows) or not len(pool):
             return det_idx
-        block = np.ix_(rows, det_idx)
+        block = np.ix_(rows, pool)
         d2, ratio = self._d2[block], self._ratio[block]
         r = cfg.recovery_size_ratio
         allowed = (d2 <= cfg.recovery_chi2) & (ratio >= 1.0 / r) & (ratio <= r)
         if self._same_class is not None:
             allowed &= self._same_class[block]
-        pairs, _, rest_d = assign(-d2, allowed)
-        matched_det[rows[pairs[:, 0]]] = det_idx[pairs[:, 1]]
-        return det_idx[rest_d]
+        pairs, _, _ = assign(-d2, allowed)
+        taken = pool[pairs[:, 1]]
+        matched_det[np.isin(matched_det, taken) & ~t.confirmed] = -1  # the newborn loses it (and dies)
+        matched_det[rows[pairs[:, 0]]] = taken
+        return det_idx[~np.isin(det_idx, taken)]
 
     def _match(self, track_idx, det_idx, min_iou, matched_det):
         """Associate the given tracks with the given detections; records matches in matched_det.
