@@ -173,3 +173,51 @@ def test_recovery_never_takes_a_tracked_tracks_detection():
                 id_a = [t.track_id for t in tracks if t.xyxy[1] > 200][0]
         assert [t.track_id for t in tracks] == [id_a]
         assert len(tr.lost_tracks()) == 1
+
+
+class GrowingSigmaProbe(Probe):
+    """Box at `fixed` for lost tracks (k > 1) with σ = 5 k px on both axes; the Kalman prior otherwise."""
+
+    def predict(self, histories, lengths, kalman_state, kalman_sigma, since=None, missing=None):
+        state, sig = kalman_state.copy(), kalman_sigma.copy()
+        k = np.asarray(since, float)
+        lost = k > 1
+        state[lost, :4] = self.fixed
+        sig[lost, :2] = 5.0 * k[lost, None]
+        return state, sig
+
+
+def _ids_after_gap(model, cfg, after):
+    """Frames 1..10 as in _run, 11..15 undetected, then one frame per row-array in `after`;
+    -> (id before the gap, [ids reported on each frame after it])."""
+    tr = Tracker(cfg, motion_model=model)
+    for f in range(1, 16):
+        tracks = tr.update(_det(100 + 10 * f) if f <= 10 else np.zeros((0, 6)))
+        if f == 10:
+            before = tracks[0].track_id
+    return before, [[t.track_id for t in tr.update(d)] for d in after]
+
+
+def test_recovery_newborn_takes_the_detection_back_from_a_one_frame_old_track():
+    """Box at cx = 200, σ = 5 k: the object reappears 100 px away. Frame 16 (k = 6, σ = 30):
+    d² = 100² / 30² = 11.1 > 9.21, so it is born as a new track; frame 17 (k = 7, σ = 35):
+    d² = 8.16 <= 9.21, but the newborn holds the detection by IoU. With recovery_newborn the lost
+    identity takes it and the newborn dies; without, the newborn is confirmed and reported."""
+    stop = np.array([200.0, 100.0, 1.0, 20.0])
+    after = [_det(300.0)] * 3
+    before, ids = _ids_after_gap(GrowingSigmaProbe(fixed=stop), _REC.replace(recovery_newborn=True), after)
+    assert ids == [[], [before], [before]]
+    before, ids = _ids_after_gap(GrowingSigmaProbe(fixed=stop), _REC, after)
+    assert ids[0] == [] and ids[1] == ids[2] and ids[1][0] != before
+
+
+def test_recovery_low_takes_a_low_score_detection():
+    """d² = 6.25 (as above) with a detection scored 0.3 (< high_score 0.6): no IoU match, no birth;
+    recovery_low lets the lost track take it."""
+    stop = np.array([200.0, 100.0, 1.0, 20.0])
+    low = _det(225.0)
+    low[:, 4] = 0.3
+    before, ids = _ids_after_gap(Probe(fixed=stop, sigma=10.0), _REC.replace(recovery_low=True), [low])
+    assert ids == [[before]]
+    before, ids = _ids_after_gap(Probe(fixed=stop, sigma=10.0), _REC, [low])
+    assert ids == [[]]
