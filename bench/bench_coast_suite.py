@@ -36,6 +36,14 @@ VARIANTS: dict[str, dict] = {
     "kalman-rec": {"motion": "kalman", "lost_recovery": "sigma"},
     "deform-rec": {"motion": "deform", "fusion": "gate", "model_max_since": 30, "lost_recovery": "sigma"},
 }
+#: the recovery stage as chosen on tune (bench/RESULTS_coast.md §2), with each motion model
+_RECOVERY = {"lost_recovery": "sigma", "recovery_newborn": True, "recovery_tracks": "confirmed", "track_buffer": 60}
+VARIANTS |= {
+    "kalman-recovery": {"motion": "kalman", **_RECOVERY},
+    "lstm-recovery": {"motion": "lstm", "fusion": "gate", **_RECOVERY},
+    "mamba-recovery": {"motion": "mamba", "fusion": "gate", **_RECOVERY},
+    "deform-recovery": {"motion": "deform", "fusion": "gate", "model_max_since": 30, **_RECOVERY},
+}
 
 
 def parse_variant(spec: str) -> tuple[str, dict]:

@@ -122,17 +122,21 @@ class TrackerConfig:
                         nearest in σ units first. Unlike lost_gate it never competes with a
                         tracked track's IoU match; it takes detections that would start new tracks
       recovery_chi2     d² bound of the recovery gate: wider recovers more lost tracks and
-                        absorbs more newcomers into old identities
+                        absorbs more newcomers into old identities (tune: 16 equal to 9.21 in HOTA,
+                        +0.2 points re-acquired, more identity switches; 9.21 kept)
       recovery_size_ratio  largest height ratio (either way) a recovered detection may have
+                        (tune: 2 with chi2 16 lost 0.3 HOTA against 1.5)
       recovery_tracks   "lost": only tracks already lost; "confirmed": also tracked tracks that
-                        missed this frame's IoU gate (fast or turning objects)
+                        missed this frame's IoU gate (fast or turning objects); "confirmed" in
+                        configs/profiles/coast.yaml (tune: IDSW -9 %, HOTA +0.1)
       recovery_newborn  the recovery may take a newborn's (unconfirmed, one frame old) detection:
                         an object that reappears away from its prediction is born as a new track
                         on its first frame and takes the detection by IoU from then on, so a lost
                         identity must win it then; the cost is a newcomer near a lost track
-                        inheriting its identity
+                        inheriting its identity (tune: IDSW -7 %, HOTA +0.1; on in coast.yaml)
       recovery_low      the recovery may also take low-score detections no track took (a
-                        reappearing object is often half-occluded and scored low)
+                        reappearing object is often half-occluded and scored low; tune: -0.3 HOTA,
+                        +21 % identity switches, so off)
     Kalman noise (dmtrack.kalman):
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
