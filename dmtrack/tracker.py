@@ -281,13 +281,11 @@ class Tracker:
             (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
         )
         self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None
-        self._d2 = self._ratio = None
-        if cfg.lost_gate == "sigma" or cfg.lost_recovery == "sigma":
-            self._d2, self._ratio = self._sigma_distance(predicted, dets)
+        self._predicted, self._det_state = predicted, xyxy_to_state(dets.xyxy)  # for the σ gates
         self._lost_ok = self._lost_gate() if cfg.lost_gate == "sigma" else None
 
-    def _sigma_distance(self, predicted: np.ndarray, dets: Detections) -> tuple[np.ndarray, np.ndarray]:
-        """Every (track, detection) pair's centre distance in σ units and height ratio, (N, M) each:
+    def _sigma_distance(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Centre distance in σ units and height ratio of tracks `rows` vs detections `cols` (R, C) each:
 
             d² = Σ_{x,y} (c_det - c_pred)² / σ̄²        ratio = h_det / h_pred
 
@@ -295,13 +293,13 @@ class Tracker:
         against the next detection), sqrt(σ_kal² + σ_R²) for a Kalman prediction (prior spread plus
         the detector's noise R, the innovation of the position)."""
         t = self._tracks
-        sig2 = t.sigma ** 2  # (N, 2)
-        kalman = np.ones(len(t), bool) if self._model_rows is None else ~self._model_rows
+        sig2 = t.sigma[rows] ** 2  # (R, 2)
+        kalman = np.ones(len(rows), bool) if self._model_rows is None else ~self._model_rows[rows]
         if kalman.any():
-            sig2[kalman] += np.diagonal(self.kf.measurement_noise(t.mean[kalman]), axis1=1, axis2=2)[:, :2]
-        z = xyxy_to_state(dets.xyxy)  # (M, 4)
-        d2 = (((z[None, :, :2] - predicted[:, None, :2]) ** 2) / np.maximum(sig2, 1e-12)[:, None, :]).sum(-1)
-        ratio = z[None, :, 3] / np.maximum(predicted[:, None, 3], 1e-6)
+            sig2[kalman] += np.diagonal(self.kf.measurement_noise(t.mean[rows[kalman]]), axis1=1, axis2=2)[:, :2]
+        z, pred = self._det_state[cols], self._predicted[rows]  # (C, 4), (R, 8)
+        d2 = (((z[None, :, :2] - pred[:, None, :2]) ** 2) / np.maximum(sig2, 1e-12)[:, None, :]).sum(-1)
+        ratio = z[None, :, 3] / np.maximum(pred[:, None, 3], 1e-6)
         return d2, ratio
 
     def _lost_gate(self) -> np.ndarray:
@@ -313,7 +311,7 @@ class Tracker:
         lost = np.flatnonzero(t.state == TrackState.LOST)
         if not len(lost) or not self._iou.shape[1]:
             return ok
-        d2, ratio = self._d2[lost], self._ratio[lost]
+        d2, ratio = self._sigma_distance(lost, np.arange(self._iou.shape[1]))
         ok[lost] = (d2 <= self.config.lost_gate_chi2) & (ratio >= 0.5) & (ratio <= 2.0)
         like = self.config.lost_gate_weight * np.exp(-0.5 * d2)
         self._score[lost] = np.where(ok[lost], np.maximum(self._score[lost], like), self._score[lost])
@@ -347,7 +345,7 @@ class Tracker:
         if not len(rows) or not len(pool):
             return det_idx
         block = np.ix_(rows, pool)
-        d2, ratio = self._d2[block], self._ratio[block]
+        d2, ratio = self._sigma_distance(rows, pool)
         r = cfg.recovery_size_ratio
         allowed = (d2 <= cfg.recovery_chi2) & (ratio >= 1.0 / r) & (ratio <= r)
         if self._same_class is not None:
