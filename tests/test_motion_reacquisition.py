@@ -37,6 +37,13 @@ def test_hand_made_events_at_30_fps():
     r = reacquisition(gt, det, res, fps=30.0)
     assert (r["events"], r["reacquired"], r["no_match_after"]) == (2, 1, 0)
     assert r["share"] == 0.5
+    assert (r["new_track"], r["other_track"]) == (1, 0)  # id 3 was first reported on frame 21
+    # the same, but object 8 comes back as id 1's neighbour id 9 reported since frame 1 far away:
+    # an id the tracker already had before the gap
+    res9 = _cat(_rows([f for f in range(1, 61) if not 11 <= f <= 21], 1), _rows(range(1, 11), 2, 300.0),
+                _rows(range(1, 11), 9, 900.0), _rows(range(21, 61), 9, 300.0))
+    r = reacquisition(gt, det, res9, fps=30.0)
+    assert (r["reacquired"], r["new_track"], r["other_track"]) == (1, 0, 1)
 
 
 def test_gap_limits_and_late_match():
