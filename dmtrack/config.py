@@ -137,6 +137,9 @@ class TrackerConfig:
       recovery_low      the recovery may also take low-score detections no track took (a
                         reappearing object is often half-occluded and scored low; tune: -0.3 HOTA,
                         +21 % identity switches, so off)
+      recovery_unique   a detection inside the gates of two or more candidate tracks is not
+                        recovered (it may start a new track): fewer swaps between neighbours that
+                        vanished together, fewer recoveries
     Kalman noise (dmtrack.kalman):
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
@@ -174,6 +177,7 @@ class TrackerConfig:
     recovery_tracks: str = "lost"
     recovery_newborn: bool = False
     recovery_low: bool = False
+    recovery_unique: bool = False
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     kalman_noise: str = "height"

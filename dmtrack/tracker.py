@@ -326,7 +326,8 @@ class Tracker:
         one-frame-old track, which then dies unmatched — and with recovery_low the low-score
         detections (>= low_score) no track took. A pair is allowed when d² <= recovery_chi2 and
         1/r <= h_det/h_pred <= r, r = recovery_size_ratio (`_sigma_distance`), and the classes
-        agree (class_aware); the assignment minimises Σ d², the nearest in σ units. It never takes
+        agree (class_aware), and with recovery_unique the detection lies in no other candidate's
+        gate; the assignment minimises Σ d², the nearest in σ units. It never takes
         a detection a confirmed track matched. Returns the detections of `det_idx` left for births.
         """
         cfg, t = self.config, self._tracks
@@ -350,6 +351,8 @@ class Tracker:
         allowed = (d2 <= cfg.recovery_chi2) & (ratio >= 1.0 / r) & (ratio <= r)
         if self._same_class is not None:
             allowed &= self._same_class[block]
+        if cfg.recovery_unique:  # a detection inside two candidates' gates is left alone (swap risk)
+            allowed &= allowed.sum(axis=0, keepdims=True) == 1
         pairs, _, _ = assign(-d2, allowed)
         taken = pool[pairs[:, 1]]
         matched_det[np.isin(matched_det, taken) & ~t.confirmed] = -1  # the newborn loses it (and dies)

@@ -221,3 +221,27 @@ def test_recovery_low_takes_a_low_score_detection():
     assert ids == [[before]]
     before, ids = _ids_after_gap(Probe(fixed=stop, sigma=10.0), _REC, [low])
     assert ids == [[]]
+
+
+def test_recovery_unique_leaves_a_detection_two_gates_claim():
+    """Two objects vanish together and both lost predictions land at (200, 100) with σ = 10 px: the
+    reappearing detection 25 px away is in both gates (d² = 6.25 each). Without recovery_unique one of
+    the two identities takes it; with it, neither does (it is born as a new, unreported track)."""
+    stop = np.array([200.0, 100.0, 1.0, 20.0])
+
+    def run(cfg):
+        tr = Tracker(cfg, motion_model=AnisoProbe(stop, (10.0, 10.0)))
+        for f in range(1, 17):
+            if f <= 10:
+                dets = np.concatenate([_det(100 + 10 * f), _det(100 + 10 * f, cy=300.0)])
+            else:
+                dets = np.zeros((0, 6)) if f <= 15 else _det(225.0)
+            tracks = tr.update(dets)
+            if f == 10:
+                before = {t.track_id for t in tracks}
+        return before, [t.track_id for t in tracks]
+
+    before, ids = run(_REC)
+    assert len(before) == 2 and len(ids) == 1 and ids[0] in before
+    before, ids = run(_REC.replace(recovery_unique=True))
+    assert ids == []
