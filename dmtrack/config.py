@@ -139,7 +139,8 @@ class TrackerConfig:
                         +21 % identity switches, so off)
       recovery_unique   a detection inside the gates of two or more candidate tracks is not
                         recovered (it may start a new track): fewer swaps between neighbours that
-                        vanished together, fewer recoveries
+                        vanished together, fewer recoveries (tune, coast profile: -2.4 points
+                        re-acquired, IDSW -2.5 %, HOTA equal; off)
     Kalman noise (dmtrack.kalman):
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
