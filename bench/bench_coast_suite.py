@@ -3,6 +3,7 @@ lifecycle, on one split of the suite (issue 16): HOTA / IDF1 / IDSW and the re-a
 
     python bench/bench_coast_suite.py --split tune --variants kalman,kalman-sigma,deform,deform-lost
     python bench/bench_coast_suite.py --split test --sequences 00_city_drift_clean_30fps,...
+    python bench/bench_coast_suite.py --split test --cmc --variants kalman,deform-recovery   # telemetry CMC
 
 Variants are TrackerConfig overrides on the default configuration (VARIANTS below). Every run gets
 the recording's det.txt, its frame rate from meta.json and no camera motion (as bench/bench_suite.py,
@@ -68,21 +69,34 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variants", default="kalman,deform,deform-lost-sigma")
     p.add_argument("--sequences")
     p.add_argument("--json")
+    p.add_argument("--cmc", action="store_true",
+                   help="run `dmtrack track` with the recording's tlog, camera.yaml and frame times "
+                        "(--cmc auto --latency auto, bench_suite's dmtrack-tel) instead of det.txt alone")
     a = p.parse_args(argv)
     from dmtrack import load_tracker_config
     from dmtrack.motion.registry import make_motion_model
 
     folder = Path(a.suite) if a.suite else BENCH / "out" / f"suite_{a.split}"
     suite = bs.load_suite(folder, a.split, set(a.sequences.split(",")) if a.sequences else None)
-    res_dir = BENCH / "out" / "coast_results" / a.split
+    res_dir = BENCH / "out" / "coast_results" / (a.split + ("_cmc" if a.cmc else ""))
     variants = [parse_variant(v) for v in a.variants.split(",")]
     cpu, reacq = {}, {}
     for name, over in variants:
         cfg = load_tracker_config(None, **over)
         model = make_motion_model(cfg.motion, cfg.fusion, cfg.weights, cfg.history_length)  # shared by all sequences
+        if a.cmc:  # the overrides as a tracker YAML for the command line
+            import yaml
+
+            cfg_file = res_dir / f"{name}.yaml"
+            cfg_file.parent.mkdir(parents=True, exist_ok=True)
+            cfg_file.write_text(yaml.safe_dump(over))
         for s in suite:
-            _, cpu_ms, rows = bt.run_once("dmtrack", s.seq, config=cfg, motion_model=model)
-            bt.write_mot_result(res_dir / name / f"{s.seq.name}.txt", rows)
+            if a.cmc:
+                cpu_ms = bs.run_cli(s, ["--cmc", "auto", "--latency", "auto", "--config", str(cfg_file)],
+                                    res_dir / name / f"{s.seq.name}.txt")
+            else:
+                _, cpu_ms, rows = bt.run_once("dmtrack", s.seq, config=cfg, motion_model=model)
+                bt.write_mot_result(res_dir / name / f"{s.seq.name}.txt", rows)
             cpu[(name, s.seq.name)] = cpu_ms
             gt, det, res = read_files(s.seq.gt_path, s.seq.det_path, res_dir / name / f"{s.seq.name}.txt")
             reacq[(name, s.seq.name)] = reacquisition(gt, det, res, s.seq.frame_rate)
@@ -91,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     names = [n for n, _ in variants]
     scores = bs.group_scores(names, suite, res_dir)
     models = sorted({s.detector for s in suite})
-    print(f"# Coasting with the learned model, split {a.split}: {len(suite)} sequences in {folder}, det.txt only, no CMC\n")
+    inputs = "tlog + camera + frame times, --cmc auto --latency auto" if a.cmc else "det.txt only, no CMC"
+    print(f"# Coasting with the learned model, split {a.split}: {len(suite)} sequences in {folder}, {inputs}\n")
     print(f"machine: {bt.machine()}\n")
     print("| variant | overrides | HOTA | IDF1 | IDSW | " + " | ".join(f"{m} HOTA / IDF1" for m in models)
           + " | re-acquired (events) | CPU ms/frame |")
