@@ -40,6 +40,16 @@ class TrackerConfig:
                         low scores are often false positives)
       match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3);
                         only with unconfirmed_stage="after" (with "first" they take match_iou)
+      gate_pixel_error  p (px): the gates above are for boxes much larger than p; a smaller box's
+                        gate is lowered to the IoU its own box keeps when shifted by the gate's
+                        share of its size plus p px (Tracker._gate): detector jitter and
+                        prediction error have a part that does not shrink with the object, so a
+                        gate that suits a 200 px pedestrian (0.3) rejects the true match of an
+                        18 px car. 0 keeps one gate for every size
+      gate_floor        no size-lowered gate goes below this (nor below the stage's own gate)
+      gate_pad_px       q (px): the gates compare both boxes grown by q px a side (the score keeps
+                        the plain IoU); an alternative to gate_pixel_error that also widens the
+                        gate of large boxes a little (off: 0)
     Stages (which tracks each stage may take):
       unconfirmed_stage "after": newborn tracks get the high detections left after the confirmed
                         tracks took theirs (ByteTrack); "first": they compete with the confirmed
@@ -64,11 +74,19 @@ class TrackerConfig:
                         and its Penalty is ~0, like a wrong one's: the term only rewards slow tracks
       uam_speed_gain    κ above: the share of the per-frame pixel velocity that the next frame's
                         position may differ by (0 drops the term)
+      fuse_score        the score of a pair is multiplied by the detection's confidence (ByteTrack's
+                        and BoT-SORT's "fuse score"): where two detections overlap a track alike,
+                        the confident one wins; a low-score true box loses to a confident neighbour
     Output:
       report            "posterior": a matched track's box is the Kalman posterior (smoothed,
                         lags a turning object by the filter's gain); "detection": the matched
                         detection's own box (Roboflow trackers; exact where the detector is
-                        exact, jitters with it). Coasting tracks report the prediction either way.
+                        exact, jitters with it); "consistent": the posterior where the detection
+                        agrees with the filter's prior (innovation d² = yᵀS⁻¹y <= report_chi2),
+                        else the detection: smoothed while the constant-velocity model holds, the
+                        detection itself where the object turns or the camera jumps and the
+                        posterior would lag. Coasting tracks report the prediction either way.
+      report_chi2       d² bound of "consistent" (9.49: 95 % of a chi-square with 4 degrees of freedom)
     Coasting (tracks unmatched for k >= 1 frames):
       lost_box_buffer   b: for the gates and the IoU score a coasting track's predicted box is
                         widened to (1 + b·k)·(w, h) around its centre (the buffered IoU of C-BIoU,
@@ -119,6 +137,9 @@ class TrackerConfig:
       kalman_noise      "height": standard deviations relative to box height (ByteTrack), with
                         std_weight_position, std_weight_velocity; "pixel": fixed pixel noise
                         (Roboflow trackers' values), which trusts small boxes as much as big ones
+      noise_fps_exponent  e: the process noise Q (not R) is scaled by (30 / frame_rate)^e, so that
+                        the noise weights, set for 30 fps, fit a per-frame step of another length
+                        (a random acceleration moves a per-frame velocity by ∝ dt²: e = 2; 0: off)
     """
 
     high_score: float = 0.6
@@ -155,6 +176,13 @@ class TrackerConfig:
     report: str = "detection"
     lost_box_buffer: float = 0.0
     lost_velocity_decay: float = 1.0
+    gate_pad_px: float = 0.0
+    fuse_score: bool = False
+    report_chi2: float = 9.49
+    noise_fps_exponent: float = 0.0
+    gate_pixel_error: float = 0.0
+    gate_floor: float = 0.05
+    gate_speed_gain: float = 0.0
 
     def __post_init__(self) -> None:
         _validate(self, source="TrackerConfig")
@@ -175,12 +203,12 @@ _CHOICES = {
     "kalman_noise": ("height", "pixel"),
     "unconfirmed_stage": ("after", "first"),
     "second_stage": ("tracked", "all"),
-    "report": ("posterior", "detection"),
+    "report": ("posterior", "detection", "consistent"),
     "uam_sigma": ("prediction", "innovation"),
     "lost_gate": ("iou", "sigma"),
 }
 _UNIT_INTERVAL = ("high_score", "low_score", "new_track_score", "match_iou", "match_iou_low",
-                  "match_iou_new", "duplicate_iou", "lost_gate_weight")
+                  "match_iou_new", "duplicate_iou", "lost_gate_weight", "gate_floor")
 
 
 def _validate(cfg: TrackerConfig, source: str) -> None:
@@ -212,6 +240,16 @@ def _validate(cfg: TrackerConfig, source: str) -> None:
                           f"{cfg.model_max_since} and {cfg.lost_gate_chi2}")
     if cfg.uam_speed_gain < 0:
         raise ConfigError(f"{source}: field 'uam_speed_gain' must be >= 0, got {cfg.uam_speed_gain}")
+    if not 0.0 <= cfg.noise_fps_exponent <= 3.0:
+        raise ConfigError(f"{source}: field 'noise_fps_exponent' must be in [0, 3], got {cfg.noise_fps_exponent}")
+    if cfg.report_chi2 <= 0:
+        raise ConfigError(f"{source}: field 'report_chi2' must be > 0, got {cfg.report_chi2}")
+    if cfg.gate_speed_gain < 0:
+        raise ConfigError(f"{source}: field 'gate_speed_gain' must be >= 0, got {cfg.gate_speed_gain}")
+    if cfg.gate_pixel_error < 0:
+        raise ConfigError(f"{source}: field 'gate_pixel_error' must be >= 0, got {cfg.gate_pixel_error}")
+    if cfg.gate_pad_px < 0:
+        raise ConfigError(f"{source}: field 'gate_pad_px' must be >= 0, got {cfg.gate_pad_px}")
     if cfg.lost_box_buffer < 0:
         raise ConfigError(f"{source}: field 'lost_box_buffer' must be >= 0, got {cfg.lost_box_buffer}")
     if not 0.0 <= cfg.lost_velocity_decay <= 1.0:

@@ -50,6 +50,8 @@ class KalmanNoise:
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     scale: str = "height"
+    process_scale: float = 1.0  # multiplies Q's standard deviations (not R's): frame-rate scaling
+
 
     def __post_init__(self) -> None:
         if self.scale not in NOISE_SCALES:
@@ -84,7 +86,7 @@ class KalmanFilter:
     def process_noise(self, mean: np.ndarray) -> np.ndarray:
         if self.noise.scale == "pixel":
             return _diag(np.broadcast_to(_Q_PIXEL**2, (len(mean), DIM_X)))
-        std = mean[:, 3:4] * self._weights(1.0, 1.0) + _Q_FLOOR  # (N, 8)
+        std = mean[:, 3:4] * self._weights(self.noise.process_scale, self.noise.process_scale) + _Q_FLOOR  # (N, 8)
         return _diag(std**2)
 
     def measurement_noise(self, mean: np.ndarray) -> np.ndarray:
@@ -116,6 +118,14 @@ class KalmanFilter:
         """Measurement-space mean (N, 4) and innovation covariance S = H P Hᵀ + R (N, 4, 4)."""
         R = self.measurement_noise(mean)
         return mean[:, :DIM_Z], cov[:, :DIM_Z, :DIM_Z] + R
+
+    def innovation_distance(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distance d² = yᵀ S⁻¹ y of measurements z (N, 4) from the priors, y = z − H x⁻:
+        chi-square with 4 degrees of freedom when the filter's model holds (N,)."""
+        z = _check(z, DIM_Z, "measurement")
+        z_pred, S = self.project(mean, cov)
+        y = z - z_pred
+        return np.einsum("ni,ni->n", y, np.linalg.solve(S, y[:, :, None])[:, :, 0])
 
     def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior given measurements z (N, 4), one per track (row i updates track i)."""

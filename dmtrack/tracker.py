@@ -29,7 +29,8 @@ class _Tracks:
     mean (N, 8), cov (N, 8, 8)   Kalman posterior (after update) or prior (when unmatched)
     hist (N, T, 8), hist_len (N,) motion history, see dmtrack.motion.history
     sigma (N, 2)                 σ_cx, σ_cy of this frame's prediction (px)
-    det_box (N, 4)               xyxy of the last matched detection (reported with report="detection")
+    det_box (N, 4)               xyxy reported for a matched track: the last matched detection (report
+                                 "detection"), or its posterior where it agreed with the prior ("consistent")
     ids, state, confirmed, score, cls, start_frame, last_frame   lifecycle bookkeeping
     """
 
@@ -80,7 +81,8 @@ class Tracker:
     def __init__(self, config: TrackerConfig | None = None, motion_model: MotionModel | None = None) -> None:
         self.config = config or TrackerConfig()
         cfg = self.config
-        self.kf = KalmanFilter(KalmanNoise(cfg.std_weight_position, cfg.std_weight_velocity, cfg.kalman_noise))
+        q_scale = (30.0 / cfg.frame_rate) ** cfg.noise_fps_exponent  # per-frame process noise at this frame rate
+        self.kf = KalmanFilter(KalmanNoise(cfg.std_weight_position, cfg.std_weight_velocity, cfg.kalman_noise, q_scale))
         self.motion = motion_model or _default_motion(self.config)
         self.T = self.motion.history_length
         self.reset()
@@ -268,6 +270,7 @@ class Tracker:
             r = np.sqrt(np.diagonal(self.kf.measurement_noise(t.mean), axis1=1, axis2=2)[:, :2])  # σ_R (N, 2)
             sigma = innovation_sigma(sigma, r, predicted[:, :2] - prev_centre, cfg.uam_speed_gain)
         boxes = state_to_xyxy(predicted)
+        self._box_wh = boxes[:, 2:] - boxes[:, :2]  # predicted (w, h) per track, for the gates
         if cfg.lost_box_buffer > 0:  # coasting k frames: the box widened by b·k (buffered IoU)
             grow = 0.5 * cfg.lost_box_buffer * np.maximum(self.frame_index - t.last_frame - 1, 0)
             half = grow[:, None] * (boxes[:, 2:] - boxes[:, :2])
@@ -276,6 +279,11 @@ class Tracker:
             cfg.assoc, boxes, prev_centre, sigma, dets.xyxy,
             (cfg.w_iou, cfg.w_trend, cfg.w_penalty),
         )
+        if cfg.gate_pad_px > 0:  # the gates see both boxes grown by p px a side; the score stays plain
+            p = cfg.gate_pad_px
+            self._iou = iou_matrix(boxes + [-p, -p, p, p], dets.xyxy + [-p, -p, p, p])
+        if cfg.fuse_score:  # a confident detection wins a tie (ByteTrack / BoT-SORT "fuse score")
+            self._score = self._score * dets.scores[None, :]
         self._same_class = t.cls[:, None] == dets.classes[None, :] if cfg.class_aware else None
         self._lost_ok = self._lost_gate(predicted, dets) if cfg.lost_gate == "sigma" else None
 
@@ -310,7 +318,7 @@ class Tracker:
         if len(track_idx) == 0 or len(det_idx) == 0:
             return track_idx, det_idx
         block = np.ix_(track_idx, det_idx)
-        allowed = self._iou[block] >= min_iou
+        allowed = self._iou[block] >= self._gate(track_idx, min_iou)[:, None]
         if self._lost_ok is not None:  # lost tracks: the σ gate as well (lost_gate="sigma")
             allowed |= self._lost_ok[block]
         if self._same_class is not None:
@@ -319,14 +327,36 @@ class Tracker:
         matched_det[track_idx[pairs[:, 0]]] = det_idx[pairs[:, 1]]
         return track_idx[rest_t], det_idx[rest_d]
 
+    def _gate(self, track_idx: np.ndarray, min_iou: float) -> np.ndarray:
+        """The IoU gate of each track (K,): min_iou, lowered for small boxes by gate_pixel_error p.
+
+        min_iou is the IoU of a box with itself shifted by a share r of its size along both axes,
+        f = 1 − r = sqrt(2 g / (1 + g)) for g = min_iou. Shifted by r·size + p instead, the overlap
+        share per axis is f − p/w (f − p/h), and the gate is the IoU of that shift,
+        fx·fy / (2 − fx·fy): unchanged for boxes much larger than p, lower for boxes of a few p,
+        never below gate_floor (a pair that barely overlaps is never matched).
+        """
+        p, kappa = self.config.gate_pixel_error, self.config.gate_speed_gain
+        if p <= 0 and kappa <= 0 or min_iou <= 0:
+            return np.full(len(track_idx), min_iou)
+        f = np.sqrt(2 * min_iou / (1 + min_iou))
+        wh = self._box_wh[track_idx]
+        slack = p + kappa * np.abs(self._tracks.mean[track_idx, 4:6])  # px per axis
+        fxy = np.clip(f - slack / np.maximum(wh, 1e-6), 0.0, None).prod(axis=1)
+        return np.maximum(fxy / (2 - fxy), min(min_iou, self.config.gate_floor))
+
     def _update_matched(self, matched_det: np.ndarray, dets: Detections) -> None:
         t = self._tracks
         hit = np.flatnonzero(matched_det >= 0)
         z_all = t.mean[:, :4].copy()  # history entry: the matched box, else the prediction
         if len(hit):
             z = xyxy_to_state(dets.xyxy[matched_det[hit]])
+            if self.config.report == "consistent":  # before the update: the prior's innovation
+                smooth = self.kf.innovation_distance(t.mean[hit], t.cov[hit], z) <= self.config.report_chi2
             t.mean[hit], t.cov[hit] = self.kf.update(t.mean[hit], t.cov[hit], z)
             t.det_box[hit] = dets.xyxy[matched_det[hit]]
+            if self.config.report == "consistent":  # the detection agrees with the model: report the smoothed box
+                t.det_box[hit[smooth]] = state_to_xyxy(t.mean[hit[smooth]])
             z_all[hit] = z
             t.score[hit] = dets.scores[matched_det[hit]]
             t.last_frame[hit] = self.frame_index
@@ -389,7 +419,7 @@ class Tracker:
             rows = np.flatnonzero(t.confirmed & (t.last_frame == self.frame_index))
         else:
             rows = np.flatnonzero(t.state == state)
-        boxes = t.det_box[rows] if only_matched and self.config.report == "detection" else state_to_xyxy(t.mean[rows])
+        boxes = t.det_box[rows] if only_matched and self.config.report != "posterior" else state_to_xyxy(t.mean[rows])
         vel, sigma = t.mean[rows, 4:6], t.sigma[rows]
         ids, scores, classes = t.ids[rows].tolist(), t.score[rows].tolist(), t.cls[rows].tolist()
         states = t.state[rows].tolist()

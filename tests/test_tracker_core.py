@@ -171,3 +171,89 @@ def test_lost_velocity_decay_fades_the_coasting_speed_geometrically():
 def test_coasting_fields_are_validated(field, value):
     with pytest.raises(ConfigError, match=field):
         TrackerConfig(**{field: value})
+
+
+def test_gate_pixel_error_lowers_the_gate_of_small_boxes_only():
+    """Gate 0.3; a still box for 5 frames, then its detection shifted diagonally by 40 % of its size:
+    IoU 0.6² / (2 − 0.6²) = 0.2195 for the 20 px box (8, 8 px) and the 200 px box (80, 80 px) alike.
+    With gate_pixel_error p = 4 the gate is (f − p/s)² / (2 − (f − p/s)²), f = sqrt(0.6 / 1.3) = 0.6794:
+    0.1298 for s = 20 (matched: the id continues), 0.2778 for s = 200 (refused, as with p = 0)."""
+    for size, p, expect in ((20, 0.0, []), (20, 4.0, [1]), (200, 4.0, []), (200, 0.0, [])):
+        tr = Tracker(TrackerConfig(**KF, match_iou=0.3, match_iou_low=0.3, gate_pixel_error=p))
+        for _ in range(5):
+            tr.update(det((100, 100, 100 + size, 100 + size, 0.9)))
+        d = 0.4 * size
+        assert ids(tr.update(det((100 + d, 100 + d, 100 + size + d, 100 + size + d, 0.9)))) == expect, (size, p)
+
+
+def test_gate_floor_never_allows_a_pair_without_overlap():
+    """A 4×4 box with p = 4 px: f − p/s < 0, the size-lowered gate would be 0 and admit any pair; it
+    stays at gate_floor (0.05), so a detection 5 px away (IoU 0) starts a new track (not reported)."""
+    tr = Tracker(TrackerConfig(**KF, match_iou=0.3, gate_pixel_error=4.0))
+    for _ in range(5):
+        tr.update(det((100, 100, 104, 104, 0.9)))
+    assert ids(tr.update(det((109, 100, 113, 104, 0.9)))) == []
+    assert tr.tracks_created == 2
+
+
+def test_gate_speed_gain_widens_the_gate_of_fast_tracks_only():
+    """A 20 px box moving 8 px/frame along x for 15 frames (the filter's vx ≈ 8), then a detection
+    (8, 8) px off its constant-velocity prediction: IoU 0.2195 < gate 0.3. With gate_speed_gain 1 the
+    x slack is |vx| ≈ 8 px: fx = 0.6794 − 8/20 = 0.279, fy = 0.6794 (vy ≈ 0), gate
+    0.190 / 1.810 = 0.105: matched. A still box with the same offset keeps the 0.3 gate: refused."""
+    for speed, kappa, expect in ((8, 0.0, []), (8, 1.0, [1]), (0, 1.0, [])):
+        tr = Tracker(TrackerConfig(**KF, match_iou=0.3, match_iou_low=0.3, gate_speed_gain=kappa))
+        for f in range(15):
+            out = tr.update(det((100 + speed * f, 100, 120 + speed * f, 120, 0.9)))
+        if speed:
+            assert out[0].velocity[0] == pytest.approx(speed, abs=0.3)
+        x = 100 + speed * 15 + 8
+        assert ids(tr.update(det((x, 108, x + 20, 128, 0.9)))) == expect, (speed, kappa)
+
+
+def test_report_consistent_smooths_agreeing_detections_and_keeps_outliers():
+    """A still 100 px box for 8 frames. A detection 2 px to the right agrees with the prior (innovation
+    d² ≈ 2² / (σ_P² + σ_R²) with σ_R = 5 px: far below 9.49): "consistent" reports the posterior,
+    strictly between 100 and 102. A 40 px jump (IoU 60·100 / 14000 = 0.43, matched) has d² ≫ 9.49:
+    the detection itself is reported, as with report="detection"."""
+    for shift, smoothed in ((2, True), (40, False)):
+        tr = Tracker(TrackerConfig(**KF, report="consistent"))
+        for _ in range(8):
+            tr.update(det((100, 100, 200, 200, 0.9)))
+        (t,) = tr.update(det((100 + shift, 100, 200 + shift, 200, 0.9)))
+        if smoothed:
+            assert 100.0 < t.xyxy[0] < 102.0
+        else:
+            np.testing.assert_array_equal(t.xyxy, [140, 100, 240, 200])
+
+
+def test_fuse_score_prefers_the_confident_of_two_overlapping_detections():
+    """A still track at x 100-120. Two detections: A 3 px right (IoU 17/23 = 0.739, score 0.65) and
+    B 4 px left (IoU 16/24 = 0.667, score 0.95). Plain IoU continues the track with A; with
+    fuse_score 0.667·0.95 = 0.633 > 0.739·0.65 = 0.480: with B (the reported box is the detection's)."""
+    for fuse, x1 in ((False, 103), (True, 96)):
+        tr = Tracker(TrackerConfig(**KF, fuse_score=fuse))
+        for _ in range(5):
+            tr.update(det((100, 100, 120, 120, 0.9)))
+        out = tr.update(det((103, 100, 123, 120, 0.65), (96, 100, 116, 120, 0.95)))
+        (t,) = [t for t in out if t.track_id == 1]
+        assert t.xyxy[0] == x1, fuse
+
+
+def test_noise_fps_exponent_scales_process_noise_not_measurement_noise():
+    """At 15 fps with exponent 2 a frame is twice as long: Q's standard deviations ×(30/15)² = 4
+    (cx row: (4 · h/20)²), R unchanged ((h/20)²); exponent 0 leaves Q as at 30 fps."""
+    mean = np.array([[50, 50, 0.5, 40, 0, 0, 0, 0]], float)
+    for e, k in ((2.0, 4.0), (0.0, 1.0)):
+        kf = Tracker(TrackerConfig(**KF, frame_rate=15.0, noise_fps_exponent=e)).kf
+        q = np.diagonal(kf.process_noise(mean), axis1=1, axis2=2)[0]
+        np.testing.assert_allclose(q[[0, 4]], [(k * 40 / 20) ** 2, (k * 40 / 160) ** 2])
+        np.testing.assert_allclose(np.diagonal(kf.measurement_noise(mean), axis1=1, axis2=2)[0, 0], (40 / 20) ** 2)
+
+
+@pytest.mark.parametrize("field, value", [("gate_pixel_error", -1.0), ("gate_speed_gain", -0.5), ("gate_floor", 1.5),
+                                          ("gate_pad_px", -2.0), ("report_chi2", 0.0), ("noise_fps_exponent", 4.0),
+                                          ("report", "smooth")])
+def test_gate_and_report_fields_are_validated(field, value):
+    with pytest.raises(ConfigError, match=field):
+        TrackerConfig(**{field: value})
