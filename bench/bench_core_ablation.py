@@ -54,7 +54,7 @@ PAPER = {"motion": "deform", "fusion": "gate", "assoc": "uam", "w_iou": 0.7, "w_
          "uam_sigma": "prediction", "high_score": 0.5, "low_score": 0.1, "new_track_score": 0.6, "match_iou": 0.3,
          "match_iou_low": 0.5, "match_iou_new": 0.3, "track_buffer": 30, "class_aware": True, "duplicate_iou": 0.85,
          "kalman_noise": "height", "unconfirmed_stage": "after", "second_stage": "tracked",
-         "confirm_first_frame": True, "report": "posterior"}
+         "confirm_first_frame": True, "report": "posterior", "gate_pixel_error": 0.0, "gate_speed_gain": 0.0}
 # ByteTrack lifecycle with the paper's gate, Kalman motion and IoU scoring: the base of the ablation.
 BASE = {**PAPER, "motion": "kalman", "fusion": "none", "assoc": "iou"}
 # Roboflow trackers 2.6.1 ByteTrackTracker() defaults, expressed in TrackerConfig fields.
@@ -69,7 +69,14 @@ CAND = {**RF_LIKE, "kalman_noise": "height", "confirm_first_frame": True, "class
 
 # The default of issue 12's first pass (configs/tracker.yaml before births from 0.6 and no duplicate
 # removal were kept): the base of the "d0 + ..." rows, spelt out so that they do not move.
-D0 = {"new_track_score": 0.7, "duplicate_iou": 0.85}
+D0 = {"new_track_score": 0.7, "duplicate_iou": 0.85, "match_iou": 0.1, "match_iou_low": 0.1, "match_iou_new": 0.1,
+      "report": "detection", "gate_pixel_error": 0.0, "gate_speed_gain": 0.0}
+# The default of the second pass (d0 + births from 0.6, no duplicate removal): the base of the third
+# pass's "d1 + ..." rows (size / speed-aware gates, consistent reporting), spelt out the same way.
+D1 = {**D0, "new_track_score": 0.6, "duplicate_iou": 1.0}
+G3 = {"match_iou": 0.3, "match_iou_low": 0.3, "match_iou_new": 0.3}
+G2 = {"match_iou": 0.2, "match_iou_low": 0.2, "match_iou_new": 0.2}
+CONS = {"report": "consistent"}
 
 # (label, tracker, options): tracker "dmtrack" takes TrackerConfig overrides (on its defaults),
 # the peers constructor keywords. Order = table order.
@@ -135,6 +142,37 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("d0 + duplicate_iou 0.95", "dmtrack", {**D0, "duplicate_iou": 0.95}),
     ("d0 + new_track 0.6, no duplicate removal", "dmtrack", {**D0, "new_track_score": 0.6, "duplicate_iou": 1.0}),
     ("d0 + new_track 0.65, no duplicate removal", "dmtrack", {**D0, "new_track_score": 0.65, "duplicate_iou": 1.0}),
+    # issue 12, third pass: on top of D1 (the second pass's default), gates that depend on the box size and
+    # speed (gate_pixel_error p, gate_speed_gain κ), padded-box gates, consistent reporting, fuse score
+    ("d1", "dmtrack", D1),
+    ("d1 + report posterior", "dmtrack", {**D1, "report": "posterior"}),
+    ("d1 + report consistent", "dmtrack", {**D1, **CONS}),
+    ("d1 + fuse score", "dmtrack", {**D1, "fuse_score": True}),
+    ("d1 + noise fps exponent 1", "dmtrack", {**D1, "noise_fps_exponent": 1.0}),
+    ("d1 + noise fps exponent 2", "dmtrack", {**D1, "noise_fps_exponent": 2.0}),
+    ("d1 + first gate 0.3", "dmtrack", {**D1, "match_iou": 0.3}),
+    ("d1 + gates 0.2", "dmtrack", {**D1, **G2}),
+    *[(f"d1 + gates 0.3, p {p}", "dmtrack", {**D1, **G3, "gate_pixel_error": float(p)}) for p in (4, 8, 12)],
+    ("d1 + gates 0.2, p 4", "dmtrack", {**D1, **G2, "gate_pixel_error": 4.0}),
+    ("d1 + gates 0.4, p 8", "dmtrack", {**D1, "match_iou": 0.4, "match_iou_low": 0.4, "match_iou_new": 0.4,
+                                         "gate_pixel_error": 8.0}),
+    *[(f"d1 + gates 0.3, p {p}, κ {k}", "dmtrack", {**D1, **G3, "gate_pixel_error": float(p), "gate_speed_gain": float(k)})
+      for p, k in ((4, 0.5), (4, 1), (4, 2), (8, 1))],
+    *[(f"d1 + gates {g}, pad {q} px", "dmtrack", {**D1, "match_iou": g, "match_iou_low": g, "match_iou_new": g,
+                                                  "gate_pad_px": float(q)}) for g, q in ((0.1, 2), (0.1, 4), (0.1, 8),
+                                                                                         (0.2, 4), (0.2, 6), (0.2, 8),
+                                                                                         (0.3, 4), (0.3, 8), (0.3, 12))],
+    ("d1 + consistent, gates 0.2, pad 4 px", "dmtrack", {**D1, **CONS, **G2, "gate_pad_px": 4.0}),
+    *[(f"d1 + consistent, gates {g}, p {p}, κ {k}", "dmtrack",
+       {**D1, **CONS, "match_iou": g, "match_iou_low": g, "match_iou_new": g, "gate_pixel_error": float(p),
+        "gate_speed_gain": float(k)})
+      for g, p, k in ((0.3, 4, 0), (0.3, 6, 0), (0.3, 8, 0), (0.3, 4, 1), (0.3, 4, 2), (0.3, 6, 1), (0.3, 6, 2),
+                      (0.3, 8, 1), (0.3, 8, 2), (0.35, 4, 2), (0.4, 8, 2), (0.3, 2, 2), (0.3, 0, 3), (0.25, 6, 2))],
+    ("default, report chi2 4", "dmtrack", {"report_chi2": 4.0}),
+    ("default, report chi2 16", "dmtrack", {"report_chi2": 16.0}),
+    ("default + fuse score", "dmtrack", {"fuse_score": True}),
+    ("default, second-stage gate 0.2", "dmtrack", {"match_iou_low": 0.2}),
+    ("default, new_track 0.7", "dmtrack", {"new_track_score": 0.7}),
     ("cand + deform+gate", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate"}),
     ("cand + deform+gate+uam innovation", "dmtrack", {**CAND, "motion": "deform", "fusion": "gate", "assoc": "uam",
                                                       "uam_sigma": "innovation"}),

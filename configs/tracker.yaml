@@ -4,9 +4,13 @@
 high_score: 0.6        # first-stage detections (and births) from this score (Roboflow trackers)
 low_score: 0.0         # second-stage detections: every score below high_score
 new_track_score: 0.6   # an unmatched detection starts a track from this score (ByteTrack; Roboflow 0.7)
-match_iou: 0.1         # first stage: pairs with IoU below are never matched (paper: 0.3)
-match_iou_low: 0.1     # second stage (ByteTrack: 0.5)
-match_iou_new: 0.1     # unconfirmed tracks (ByteTrack: 0.3)
+match_iou: 0.3         # first stage: pairs with IoU below are never matched (paper: 0.3), for large slow boxes
+match_iou_low: 0.3     # second stage (ByteTrack: 0.5)
+match_iou_new: 0.3     # unconfirmed tracks (ByteTrack: 0.3)
+gate_pixel_error: 6.0  # px: the gates are lowered for boxes of a few p px (detector jitter that does not shrink)
+gate_speed_gain: 2.0   # and for fast tracks (slack κ·|v| px per axis); both 0 = one gate for every box
+gate_floor: 0.05       # no lowered gate below this
+gate_pad_px: 0.0       # alternative: gates on boxes grown by q px a side (off)
 assoc: iou             # iou | uam = 0.7 IoU + 0.2 TrendSim + 0.1 Penalty | sigma
 w_iou: 0.7
 w_trend: 0.2
@@ -28,6 +32,9 @@ kalman_noise: height   # height (ByteTrack) | pixel (Roboflow trackers)
 unconfirmed_stage: first  # newborn tracks compete in the first stage (Roboflow) | after (ByteTrack)
 second_stage: all      # low detections may continue any track left (Roboflow) | tracked (ByteTrack)
 confirm_first_frame: true  # tracks born in frame 1 are confirmed at once (ByteTrack)
-report: detection      # the matched detection's box (Roboflow) | posterior (Kalman, ByteTrack)
+report: consistent     # posterior where the detection agrees with the prior (d² <= report_chi2), else the detection | detection (Roboflow) | posterior (ByteTrack)
+report_chi2: 9.49      # 95 % of chi-square, 4 degrees of freedom
+fuse_score: false      # score × detection confidence (ByteTrack / BoT-SORT); neutral on tune
+noise_fps_exponent: 0.0  # Q × (30 / fps)^e; 1 and 2 lost 0.1–0.2 HOTA on tune
 lost_box_buffer: 0.0   # coasting box widened by b·k for the gates (C-BIoU); off: lost 0.7–3.5 HOTA on tune
 lost_velocity_decay: 1.0  # coasting speed ×γ per frame; 1 = constant velocity (0.9 lost 0.6 HOTA on tune)

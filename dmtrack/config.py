@@ -1,9 +1,10 @@
 """Tracker configuration: every threshold and weight, documented, validated on load.
 
 The defaults (= `configs/tracker.yaml`) are what won on the tune split (bench/RESULTS_core.md,
-bench/bench_core_ablation.py): Kalman motion, IoU scoring with 0.1 gates, Roboflow trackers'
-stage and score rules (births from 0.6, no duplicate removal), ByteTrack's height-relative Kalman
-noise, the matched detection's box reported. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
+bench/bench_core_ablation.py): Kalman motion, IoU scoring with 0.3 gates lowered for small and
+fast boxes (gate_pixel_error 6 px, gate_speed_gain 2), Roboflow trackers' stage and score rules
+(births from 0.6, no duplicate removal), ByteTrack's height-relative Kalman noise, the Kalman
+posterior reported where the detection agrees with the prior, else the detection. Named profiles keep the published methods: `configs/profiles/paper.yaml` (DMTrack as
 DESIGN.md states it: DeformMamba + MotionGate, uam 0.7 / 0.2 / 0.1, gate 0.3, ByteTrack lifecycle)
 and `configs/profiles/bytetrack.yaml` (ByteTrack's own settings); `--config` takes either.
 """
@@ -35,7 +36,9 @@ class TrackerConfig:
                         starts objects a frame earlier and recovers more after a track died, at the
                         price of tracks on clutter (tune: 0.6 +0.3 HOTA over Roboflow's 0.7, 0.8 −0.8)
     IoU gates (pairs below are never matched, whatever their score):
-      match_iou         first stage (paper: 0.3)
+      match_iou         first stage (paper: 0.3; the default 0.3 is lowered per track by
+                        gate_pixel_error / gate_speed_gain: tune, one 0.1 gate for every size
+                        −1.3 HOTA / −1.4 IDF1, one 0.3 gate −3.8 / −6.0)
       match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
                         low scores are often false positives)
       match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3);
@@ -46,7 +49,12 @@ class TrackerConfig:
                         prediction error have a part that does not shrink with the object, so a
                         gate that suits a 200 px pedestrian (0.3) rejects the true match of an
                         18 px car. 0 keeps one gate for every size
-      gate_floor        no size-lowered gate goes below this (nor below the stage's own gate)
+                        (tune: 6 px with κ 2 over 4–8 px and κ 0–2, a plateau within 0.3 HOTA)
+      gate_speed_gain   κ: the slack per axis also grows by κ·|v| (the filter's velocity, px per
+                        frame): a constant-velocity prediction misses a fast, turning or
+                        camera-shaken object by a share of its speed; a slow pedestrian keeps the
+                        full gate, so a neighbour it overlaps cannot take its identity. 0: off
+      gate_floor        no lowered gate goes below this (nor below the stage's own gate)
       gate_pad_px       q (px): the gates compare both boxes grown by q px a side (the score keeps
                         the plain IoU); an alternative to gate_pixel_error that also widens the
                         gate of large boxes a little (off: 0)
@@ -145,9 +153,9 @@ class TrackerConfig:
     high_score: float = 0.6
     low_score: float = 0.0
     new_track_score: float = 0.6
-    match_iou: float = 0.1
-    match_iou_low: float = 0.1
-    match_iou_new: float = 0.1
+    match_iou: float = 0.3
+    match_iou_low: float = 0.3
+    match_iou_new: float = 0.3
     assoc: str = "iou"
     w_iou: float = 0.7
     w_trend: float = 0.2
@@ -173,16 +181,16 @@ class TrackerConfig:
     unconfirmed_stage: str = "first"
     second_stage: str = "all"
     confirm_first_frame: bool = True
-    report: str = "detection"
+    report: str = "consistent"
     lost_box_buffer: float = 0.0
     lost_velocity_decay: float = 1.0
     gate_pad_px: float = 0.0
     fuse_score: bool = False
     report_chi2: float = 9.49
     noise_fps_exponent: float = 0.0
-    gate_pixel_error: float = 0.0
+    gate_pixel_error: float = 6.0
     gate_floor: float = 0.05
-    gate_speed_gain: float = 0.0
+    gate_speed_gain: float = 2.0
 
     def __post_init__(self) -> None:
         _validate(self, source="TrackerConfig")

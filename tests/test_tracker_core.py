@@ -15,6 +15,8 @@ from dmtrack.tracker import Tracker
 
 PROFILES = Path(__file__).resolve().parents[1] / "configs" / "profiles"
 KF = dict(motion="kalman", fusion="none", assoc="iou")
+#: one fixed IoU gate of 0.1 for every box (the default before the size / speed-aware gates)
+GATE01 = dict(match_iou=0.1, match_iou_low=0.1, match_iou_new=0.1, gate_pixel_error=0.0, gate_speed_gain=0.0)
 
 
 def det(*rows):
@@ -134,13 +136,13 @@ def test_lost_box_buffer_widens_only_coasting_tracks():
     still = (90, 90, 110, 110, 0.9)
     jumped = (107, 90, 127, 110, 0.9)
     for b, expect in ((0.0, []), (0.2, [1])):
-        tr = Tracker(TrackerConfig(**KF, lost_box_buffer=b))
+        tr = Tracker(TrackerConfig(**KF, **GATE01, lost_box_buffer=b))
         for _ in range(5):
             tr.update(det(still))
         for _ in range(3):
             tr.update(det())
         assert ids(tr.update(det(jumped))) == expect, b
-        tr = Tracker(TrackerConfig(**KF, lost_box_buffer=b))
+        tr = Tracker(TrackerConfig(**KF, **GATE01, lost_box_buffer=b))
         for _ in range(5):
             tr.update(det(still))
         assert ids(tr.update(det(jumped))) == [], b
@@ -179,7 +181,7 @@ def test_gate_pixel_error_lowers_the_gate_of_small_boxes_only():
     With gate_pixel_error p = 4 the gate is (f − p/s)² / (2 − (f − p/s)²), f = sqrt(0.6 / 1.3) = 0.6794:
     0.1298 for s = 20 (matched: the id continues), 0.2778 for s = 200 (refused, as with p = 0)."""
     for size, p, expect in ((20, 0.0, []), (20, 4.0, [1]), (200, 4.0, []), (200, 0.0, [])):
-        tr = Tracker(TrackerConfig(**KF, match_iou=0.3, match_iou_low=0.3, gate_pixel_error=p))
+        tr = Tracker(TrackerConfig(**KF, match_iou=0.3, match_iou_low=0.3, gate_pixel_error=p, gate_speed_gain=0.0))
         for _ in range(5):
             tr.update(det((100, 100, 100 + size, 100 + size, 0.9)))
         d = 0.4 * size
@@ -189,7 +191,7 @@ def test_gate_pixel_error_lowers_the_gate_of_small_boxes_only():
 def test_gate_floor_never_allows_a_pair_without_overlap():
     """A 4×4 box with p = 4 px: f − p/s < 0, the size-lowered gate would be 0 and admit any pair; it
     stays at gate_floor (0.05), so a detection 5 px away (IoU 0) starts a new track (not reported)."""
-    tr = Tracker(TrackerConfig(**KF, match_iou=0.3, gate_pixel_error=4.0))
+    tr = Tracker(TrackerConfig(**KF, match_iou=0.3, gate_pixel_error=4.0, gate_speed_gain=0.0))
     for _ in range(5):
         tr.update(det((100, 100, 104, 104, 0.9)))
     assert ids(tr.update(det((109, 100, 113, 104, 0.9)))) == []
@@ -202,7 +204,7 @@ def test_gate_speed_gain_widens_the_gate_of_fast_tracks_only():
     x slack is |vx| ≈ 8 px: fx = 0.6794 − 8/20 = 0.279, fy = 0.6794 (vy ≈ 0), gate
     0.190 / 1.810 = 0.105: matched. A still box with the same offset keeps the 0.3 gate: refused."""
     for speed, kappa, expect in ((8, 0.0, []), (8, 1.0, [1]), (0, 1.0, [])):
-        tr = Tracker(TrackerConfig(**KF, match_iou=0.3, match_iou_low=0.3, gate_speed_gain=kappa))
+        tr = Tracker(TrackerConfig(**KF, match_iou=0.3, match_iou_low=0.3, gate_pixel_error=0.0, gate_speed_gain=kappa))
         for f in range(15):
             out = tr.update(det((100 + speed * f, 100, 120 + speed * f, 120, 0.9)))
         if speed:
@@ -232,7 +234,7 @@ def test_fuse_score_prefers_the_confident_of_two_overlapping_detections():
     B 4 px left (IoU 16/24 = 0.667, score 0.95). Plain IoU continues the track with A; with
     fuse_score 0.667·0.95 = 0.633 > 0.739·0.65 = 0.480: with B (the reported box is the detection's)."""
     for fuse, x1 in ((False, 103), (True, 96)):
-        tr = Tracker(TrackerConfig(**KF, fuse_score=fuse))
+        tr = Tracker(TrackerConfig(**KF, fuse_score=fuse, report="detection"))
         for _ in range(5):
             tr.update(det((100, 100, 120, 120, 0.9)))
         out = tr.update(det((103, 100, 123, 120, 0.65), (96, 100, 116, 120, 0.95)))

@@ -3,8 +3,8 @@
 # (new_track_score), low detections from 0.1; IoU-distance thresholds match_thresh 0.8 (first stage:
 # IoU >= 0.2), 0.5 (second stage: IoU >= 0.5), 0.7 (unconfirmed: IoU >= 0.3); track_buffer 30;
 # Kalman filter on [cx, cy, a, h] with height-relative noise, its posterior reported; one class.
-# (ByteTrack's fuse_score, which multiplies IoU by the detection score in the first stage, is not
-# reproduced.)   dmtrack track DETS --out RES --config configs/profiles/bytetrack.yaml
+# (ByteTrack's fuse_score multiplies IoU by the detection score in the first stage only; TrackerConfig's
+# fuse_score does it in every stage, so it stays off here.)   dmtrack track DETS --out RES --config configs/profiles/bytetrack.yaml
 high_score: 0.5
 low_score: 0.1
 new_track_score: 0.6
@@ -22,3 +22,5 @@ unconfirmed_stage: after
 second_stage: tracked
 confirm_first_frame: true
 report: posterior
+gate_pixel_error: 0.0  # one gate for every box size and speed (as published)
+gate_speed_gain: 0.0

@@ -22,3 +22,5 @@ unconfirmed_stage: after
 second_stage: tracked
 confirm_first_frame: true
 report: posterior
+gate_pixel_error: 0.0  # one gate for every box size and speed (as published)
+gate_speed_gain: 0.0
