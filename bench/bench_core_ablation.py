@@ -84,6 +84,7 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("rf-bytetrack", "rf-bytetrack", {}),
     ("rf-bytetrack xcycsr", "rf-bytetrack", {"state_estimator_class": "XCYCSR"}),
     ("boxmot-bytetrack", "boxmot-bytetrack", {}),
+    ("boxmot-botsort", "boxmot-botsort", {}),
     ("paper profile (previous default: deform+gate+uam)", "dmtrack", PAPER),
     ("default (configs/tracker.yaml)", "dmtrack", {}),
     ("base: kalman+iou, ByteTrack lifecycle", "dmtrack", BASE),

@@ -122,24 +122,30 @@ class KalmanFilter:
     def innovation_distance(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Squared Mahalanobis distance d² = yᵀ S⁻¹ y of measurements z (N, 4) from the priors, y = z − H x⁻:
         chi-square with 4 degrees of freedom when the filter's model holds (N,)."""
-        z = _check(z, DIM_Z, "measurement")
-        z_pred, S = self.project(mean, cov)
-        y = z - z_pred
-        return np.einsum("ni,ni->n", y, np.linalg.solve(S, y[:, :, None])[:, :, 0])
+        return self._update(mean, cov, z)[2]
 
     def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior given measurements z (N, 4), one per track (row i updates track i)."""
+        return self._update(mean, cov, z)[:2]
+
+    def update_with_distance(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray):
+        """update() and innovation_distance() of the same priors in one solve: (mean, cov, d² (N,))."""
+        return self._update(mean, cov, z)
+
+    def _update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray):
         z = _check(z, DIM_Z, "measurement")
         if len(z) != len(mean):
             raise ValueError(f"update: {len(mean)} tracks but {len(z)} measurements")
         z_pred, S = self.project(mean, cov)
         PHt = cov[:, :, :DIM_Z]  # P⁻ Hᵀ  (N, 8, 4)
-        # K = P⁻ Hᵀ S⁻¹  ->  solve S Kᵀ = (P⁻ Hᵀ)ᵀ  (S symmetric positive definite)
-        K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)  # (N, 8, 4)
         y = z - z_pred  # innovation (N, 4)
+        # K = P⁻ Hᵀ S⁻¹ and S⁻¹ y from one solve: S [Kᵀ | S⁻¹y] = [(P⁻ Hᵀ)ᵀ | y]  (S symmetric positive definite)
+        sol = np.linalg.solve(S, np.concatenate([PHt.transpose(0, 2, 1), y[:, :, None]], axis=2))  # (N, 4, 9)
+        K = sol[:, :, :DIM_X].transpose(0, 2, 1)  # (N, 8, 4)
+        d2 = np.einsum("ni,ni->n", y, sol[:, :, DIM_X])
         mean = mean + np.einsum("nij,nj->ni", K, y)  # x⁺ = x⁻ + K y
         cov = cov - K @ cov[:, :DIM_Z, :]  # P⁺ = P⁻ − K H P⁻
-        return mean, cov
+        return mean, cov, d2
 
 
 def sigma_of(cov: np.ndarray) -> np.ndarray:

@@ -351,12 +351,11 @@ class Tracker:
         z_all = t.mean[:, :4].copy()  # history entry: the matched box, else the prediction
         if len(hit):
             z = xyxy_to_state(dets.xyxy[matched_det[hit]])
-            if self.config.report == "consistent":  # before the update: the prior's innovation
-                smooth = self.kf.innovation_distance(t.mean[hit], t.cov[hit], z) <= self.config.report_chi2
-            t.mean[hit], t.cov[hit] = self.kf.update(t.mean[hit], t.cov[hit], z)
+            t.mean[hit], t.cov[hit], d2 = self.kf.update_with_distance(t.mean[hit], t.cov[hit], z)
             t.det_box[hit] = dets.xyxy[matched_det[hit]]
-            if self.config.report == "consistent":  # the detection agrees with the model: report the smoothed box
-                t.det_box[hit[smooth]] = state_to_xyxy(t.mean[hit[smooth]])
+            if self.config.report == "consistent":  # the detection agreed with the prior: report the smoothed box
+                smooth = hit[d2 <= self.config.report_chi2]
+                t.det_box[smooth] = state_to_xyxy(t.mean[smooth])
             z_all[hit] = z
             t.score[hit] = dets.scores[matched_det[hit]]
             t.last_frame[hit] = self.frame_index

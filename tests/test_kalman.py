@@ -50,3 +50,22 @@ def test_shape_errors_name_the_expected_shape():
     mean, cov = kf.initiate(np.ones((2, 4)))
     with pytest.raises(ValueError, match="2 tracks but 1"):
         kf.update(mean, cov, np.ones((1, 4)))
+
+
+def test_innovation_distance_is_the_mahalanobis_distance_of_the_prior():
+    """d² = yᵀ S⁻¹ y with S = H P Hᵀ + R, computed here with an explicit inverse; update_with_distance
+    returns the same d² and the same posterior as update()."""
+    kf = KalmanFilter()
+    mean, cov = kf.initiate(np.array([[100.0, 80.0, 0.5, 40.0], [10.0, 20.0, 1.0, 12.0]]))
+    mean, cov = kf.predict(mean, cov)
+    z = np.array([[104.0, 79.0, 0.52, 41.0], [10.5, 20.0, 1.0, 12.0]])
+    R = np.stack([np.diag([(h / 20) ** 2, (h / 20) ** 2, 0.1**2, (h / 20) ** 2]) for h in mean[:, 3]])
+    S = cov[:, :4, :4] + R
+    y = z - mean[:, :4]
+    expect = [y[i] @ np.linalg.inv(S[i]) @ y[i] for i in range(2)]
+    np.testing.assert_allclose(kf.innovation_distance(mean, cov, z), expect, rtol=1e-9)
+    m1, c1 = kf.update(mean, cov, z)
+    m2, c2, d2 = kf.update_with_distance(mean, cov, z)
+    np.testing.assert_allclose(m1, m2)
+    np.testing.assert_allclose(c1, c2)
+    np.testing.assert_allclose(d2, expect, rtol=1e-9)
