@@ -162,7 +162,7 @@ CONFIGS: list[tuple[str, str, dict]] = [
     *[(f"d1 + gates {g}, pad {q} px", "dmtrack", {**D1, "match_iou": g, "match_iou_low": g, "match_iou_new": g,
                                                   "gate_pad_px": float(q)}) for g, q in ((0.1, 2), (0.1, 4), (0.1, 8),
                                                                                          (0.2, 4), (0.2, 6), (0.2, 8),
-                                                                                         (0.3, 4), (0.3, 8), (0.3, 12))],
+                                                                                         (0.3, 2), (0.3, 4), (0.3, 8), (0.3, 12))],
     ("d1 + consistent, gates 0.2, pad 4 px", "dmtrack", {**D1, **CONS, **G2, "gate_pad_px": 4.0}),
     *[(f"d1 + consistent, gates {g}, p {p}, κ {k}", "dmtrack",
        {**D1, **CONS, "match_iou": g, "match_iou_low": g, "match_iou_new": g, "gate_pixel_error": float(p),
