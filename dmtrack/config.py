@@ -37,8 +37,9 @@ class TrackerConfig:
                         price of tracks on clutter (tune: 0.6 +0.3 HOTA over Roboflow's 0.7, 0.8 −0.8)
     IoU gates (pairs below are never matched, whatever their score):
       match_iou         first stage (paper: 0.3; the default 0.3 is lowered per track by
-                        gate_pixel_error / gate_speed_gain: tune, one 0.1 gate for every size
-                        −1.3 HOTA / −1.4 IDF1, one 0.3 gate −3.8 / −6.0)
+                        gate_pixel_error / gate_speed_gain. Tune HOTA / IDF1: one 0.1 gate for
+                        every box 44.8 / 57.8, one 0.3 first gate 42.3 / 53.2, the lowered 0.3
+                        gates with report "consistent" 46.1 / 59.2)
       match_iou_low     second stage, low-score detections (ByteTrack: 0.5; stricter, since
                         low scores are often false positives)
       match_iou_new     unconfirmed tracks against the remaining high detections (ByteTrack: 0.3);
