@@ -270,7 +270,10 @@ class Tracker:
             r = np.sqrt(np.diagonal(self.kf.measurement_noise(t.mean), axis1=1, axis2=2)[:, :2])  # σ_R (N, 2)
             sigma = innovation_sigma(sigma, r, predicted[:, :2] - prev_centre, cfg.uam_speed_gain)
         boxes = state_to_xyxy(predicted)
-        self._box_wh = boxes[:, 2:] - boxes[:, :2]  # predicted (w, h) per track, for the gates
+        self._slack = None  # per track and axis: (p + κ|v|) / (w, h) of the predicted box, for _gate
+        if cfg.gate_pixel_error > 0 or cfg.gate_speed_gain > 0:
+            slack = cfg.gate_pixel_error + cfg.gate_speed_gain * np.abs(t.mean[:, 4:6])  # px
+            self._slack = slack / np.maximum(boxes[:, 2:] - boxes[:, :2], 1e-6)
         if cfg.lost_box_buffer > 0:  # coasting k frames: the box widened by b·k (buffered IoU)
             grow = 0.5 * cfg.lost_box_buffer * np.maximum(self.frame_index - t.last_frame - 1, 0)
             half = grow[:, None] * (boxes[:, 2:] - boxes[:, :2])
@@ -336,13 +339,10 @@ class Tracker:
         fx·fy / (2 − fx·fy): unchanged for boxes much larger than p, lower for boxes of a few p,
         never below gate_floor (a pair that barely overlaps is never matched).
         """
-        p, kappa = self.config.gate_pixel_error, self.config.gate_speed_gain
-        if p <= 0 and kappa <= 0 or min_iou <= 0:
+        if self._slack is None or min_iou <= 0:
             return np.full(len(track_idx), min_iou)
         f = np.sqrt(2 * min_iou / (1 + min_iou))
-        wh = self._box_wh[track_idx]
-        slack = p + kappa * np.abs(self._tracks.mean[track_idx, 4:6])  # px per axis
-        fxy = np.clip(f - slack / np.maximum(wh, 1e-6), 0.0, None).prod(axis=1)
+        fxy = np.clip(f - self._slack[track_idx], 0.0, None).prod(axis=1)
         return np.maximum(fxy / (2 - fxy), min(min_iou, self.config.gate_floor))
 
     def _update_matched(self, matched_det: np.ndarray, dets: Detections) -> None:
@@ -400,6 +400,8 @@ class Tracker:
         """Tracked vs lost pairs overlapping > duplicate_iou: mark the younger of each pair."""
         t = self._tracks
         dup = np.zeros(len(t), bool)
+        if self.config.duplicate_iou >= 1.0:  # off: no IoU exceeds 1, skip the (tracked × lost) matrix
+            return dup
         tracked = np.flatnonzero((t.state == TrackState.TRACKED) & t.confirmed)
         lost = np.flatnonzero(t.state == TrackState.LOST)
         if len(tracked) == 0 or len(lost) == 0:
