@@ -50,7 +50,7 @@ class TrackerConfig:
                         prediction error have a part that does not shrink with the object, so a
                         gate that suits a 200 px pedestrian (0.3) rejects the true match of an
                         18 px car. 0 keeps one gate for every size
-                        (tune: 6 px with κ 2 over 4–8 px and κ 0–2, a plateau within 0.3 HOTA)
+                        (tune: 6 px with κ 2, the best of a plateau p 4–8 px, κ 1–2 within 0.2 HOTA)
       gate_speed_gain   κ: the slack per axis also grows by κ·|v| (the filter's velocity, px per
                         frame): a constant-velocity prediction misses a fast, turning or
                         camera-shaken object by a share of its speed; a slow pedestrian keeps the
@@ -86,6 +86,7 @@ class TrackerConfig:
       fuse_score        the score of a pair is multiplied by the detection's confidence (ByteTrack's
                         and BoT-SORT's "fuse score"): where two detections overlap a track alike,
                         the confident one wins; a low-score true box loses to a confident neighbour
+                        (tune: −0.1 HOTA / −0.2 IDF1; off)
     Output:
       report            "posterior": a matched track's box is the Kalman posterior (smoothed,
                         lags a turning object by the filter's gain); "detection": the matched
@@ -95,7 +96,10 @@ class TrackerConfig:
                         else the detection: smoothed while the constant-velocity model holds, the
                         detection itself where the object turns or the camera jumps and the
                         posterior would lag. Coasting tracks report the prediction either way.
-      report_chi2       d² bound of "consistent" (9.49: 95 % of a chi-square with 4 degrees of freedom)
+                        (tune, on the second pass's default: detection 44.8, posterior 44.6,
+                        consistent 45.5 HOTA; the default)
+      report_chi2       d² bound of "consistent" (9.49: 95 % of a chi-square with 4 degrees of
+                        freedom; 4 and 16 within 0.2 HOTA on tune)
     Coasting (tracks unmatched for k >= 1 frames):
       lost_box_buffer   b: for the gates and the IoU score a coasting track's predicted box is
                         widened to (1 + b·k)·(w, h) around its centre (the buffered IoU of C-BIoU,
@@ -148,7 +152,8 @@ class TrackerConfig:
                         (Roboflow trackers' values), which trusts small boxes as much as big ones
       noise_fps_exponent  e: the process noise Q (not R) is scaled by (30 / frame_rate)^e, so that
                         the noise weights, set for 30 fps, fit a per-frame step of another length
-                        (a random acceleration moves a per-frame velocity by ∝ dt²: e = 2; 0: off)
+                        (a random acceleration moves a per-frame velocity by ∝ dt²: e = 2; 0: off;
+                        tune: e = 1 and 2 −0.2 / −0.1 HOTA)
     """
 
     high_score: float = 0.6
