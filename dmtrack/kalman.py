@@ -50,6 +50,8 @@ class KalmanNoise:
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     scale: str = "height"
+    process_scale: float = 1.0  # multiplies Q's standard deviations (not R's): frame-rate scaling
+
 
     def __post_init__(self) -> None:
         if self.scale not in NOISE_SCALES:
@@ -84,7 +86,7 @@ class KalmanFilter:
     def process_noise(self, mean: np.ndarray) -> np.ndarray:
         if self.noise.scale == "pixel":
             return _diag(np.broadcast_to(_Q_PIXEL**2, (len(mean), DIM_X)))
-        std = mean[:, 3:4] * self._weights(1.0, 1.0) + _Q_FLOOR  # (N, 8)
+        std = mean[:, 3:4] * self._weights(self.noise.process_scale, self.noise.process_scale) + _Q_FLOOR  # (N, 8)
         return _diag(std**2)
 
     def measurement_noise(self, mean: np.ndarray) -> np.ndarray:
@@ -117,19 +119,33 @@ class KalmanFilter:
         R = self.measurement_noise(mean)
         return mean[:, :DIM_Z], cov[:, :DIM_Z, :DIM_Z] + R
 
+    def innovation_distance(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distance d² = yᵀ S⁻¹ y of measurements z (N, 4) from the priors, y = z − H x⁻:
+        chi-square with 4 degrees of freedom when the filter's model holds (N,)."""
+        return self._update(mean, cov, z)[2]
+
     def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior given measurements z (N, 4), one per track (row i updates track i)."""
+        return self._update(mean, cov, z)[:2]
+
+    def update_with_distance(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray):
+        """update() and innovation_distance() of the same priors in one solve: (mean, cov, d² (N,))."""
+        return self._update(mean, cov, z)
+
+    def _update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray):
         z = _check(z, DIM_Z, "measurement")
         if len(z) != len(mean):
             raise ValueError(f"update: {len(mean)} tracks but {len(z)} measurements")
         z_pred, S = self.project(mean, cov)
         PHt = cov[:, :, :DIM_Z]  # P⁻ Hᵀ  (N, 8, 4)
-        # K = P⁻ Hᵀ S⁻¹  ->  solve S Kᵀ = (P⁻ Hᵀ)ᵀ  (S symmetric positive definite)
-        K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)  # (N, 8, 4)
         y = z - z_pred  # innovation (N, 4)
+        # K = P⁻ Hᵀ S⁻¹ and S⁻¹ y from one solve: S [Kᵀ | S⁻¹y] = [(P⁻ Hᵀ)ᵀ | y]  (S symmetric positive definite)
+        sol = np.linalg.solve(S, np.concatenate([PHt.transpose(0, 2, 1), y[:, :, None]], axis=2))  # (N, 4, 9)
+        K = sol[:, :, :DIM_X].transpose(0, 2, 1)  # (N, 8, 4)
+        d2 = np.einsum("ni,ni->n", y, sol[:, :, DIM_X])
         mean = mean + np.einsum("nij,nj->ni", K, y)  # x⁺ = x⁻ + K y
         cov = cov - K @ cov[:, :DIM_Z, :]  # P⁺ = P⁻ − K H P⁻
-        return mean, cov
+        return mean, cov, d2
 
 
 def sigma_of(cov: np.ndarray) -> np.ndarray:
