@@ -15,7 +15,14 @@ same scenarios with disjoint seeds; folder names are ``<k>_<preset>_<detector>_<
 
 Prints, per sequence, the realism figures (objects per frame, box size sqrt(w h) px percentiles,
 missed share of gt boxes, false positives per frame, low-score (< 0.5) share of true detections)
-and writes them with the recipe to <out>/summary.json. Existing complete sequences are kept
+and writes them with the recipe to <out>/summary.json.
+
+    python bench/make_suite.py --hard --split tune --frames 120   # HARD_RECIPE -> bench/out/hard_tune/
+
+``--hard``: HARD_RECIPE instead, the hard-registration recordings of issue 14 (all with video,
+1280×720, 30 fps, "clean" detector so the camera-motion source is what differs): entry k gets seed
+``SPLITS[split][0] + HARD_SEED_OFFSET + k`` (disjoint from RECIPE's seeds; RECIPE is unchanged, so
+older figures stay comparable). Score with bench/bench_cmc_fused.py --suite bench/out/hard_<split>. Existing complete sequences are kept
 (delete the folder to regenerate). Score with bench/bench_suite.py.
 """
 from __future__ import annotations
@@ -58,6 +65,19 @@ RECIPE: list[tuple[str, str, float, bool]] = [
     ("orbit_gimbal", "clean", 60, False),
 ]
 
+#: issue 14's hard-registration recordings (companion/sim/presets.py): image-hard ones (low texture,
+#: blur, fast rotation, compression, large movers) and a telemetry-hard one (unreported mount wobble)
+HARD_RECIPE: list[tuple[str, str, float, bool]] = [
+    ("jerky_water", "clean", 30, True),
+    ("jerky_featureless", "clean", 30, True),
+    ("jerky_blur", "clean", 30, True),
+    ("jerky_spin", "clean", 30, True),
+    ("jerky_lowbitrate", "clean", 30, True),
+    ("large_movers", "clean", 30, True),
+    ("jerky_wobble", "clean", 30, True),
+]
+HARD_SEED_OFFSET = 500
+
 #: the previous 10-recording suite (seeds 1..10: inside the train split, so not a test set); kept
 #: for the commands of bench/RESULTS_ablations.md and bench/RESULTS_cmc.md (bench_ablations.py,
 #: bench_cmc_accuracy.py import it)
@@ -79,14 +99,16 @@ def entry_name(k: int, preset: str, detector: str, fps: float, video: bool) -> s
     return f"{k:02d}_{preset}_{detector}_{fps:g}fps" + ("_video" if video else "")
 
 
-def recipe_configs(split: str, frames: int = 300, video: bool = True) -> list[tuple[str, object]]:
-    """(folder name, ScenarioConfig) of every RECIPE entry for ``split``."""
+def recipe_configs(split: str, frames: int = 300, video: bool = True, hard: bool = False) -> list[tuple[str, object]]:
+    """(folder name, ScenarioConfig) of every RECIPE (hard: HARD_RECIPE) entry for ``split``."""
     out = []
-    for k, ((preset, detector, fps, with_video), seed) in enumerate(zip(RECIPE, seeds_of(split, len(RECIPE)))):
+    recipe, offset = (HARD_RECIPE, HARD_SEED_OFFSET) if hard else (RECIPE, 0)
+    flag = " --hard" if hard else ""
+    for k, ((preset, detector, fps, with_video), seed) in enumerate(zip(recipe, seeds_of(split, len(recipe), offset))):
         with_video = with_video and video
         size = dict(zip(("width", "height"), VIDEO_SIZE)) if with_video else {}
         cfg = get_preset(preset, seed=seed, frames=frames, fps=float(fps), detector=detector, video=with_video,
-                         command_line=f"bench/make_suite.py --split {split} (entry {k}: {preset}, {detector}, "
+                         command_line=f"bench/make_suite.py{flag} --split {split} (entry {k}: {preset}, {detector}, "
                                       f"{fps:g} fps, seed {seed}{', video' if with_video else ''})", **size)
         out.append((entry_name(k, preset, detector, fps, with_video), cfg))
     return out
@@ -115,14 +137,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--no-video", action="store_true", help="det-only for every entry")
     ap.add_argument("--legacy", action="store_true", help="the old 10-recording suite (train seeds) instead")
-    ap.add_argument("--out", help="default bench/out/suite_<split> (bench/out/suite with --legacy)")
+    ap.add_argument("--hard", action="store_true", help="HARD_RECIPE (issue 14's hard-registration presets) instead")
+    ap.add_argument("--out", help="default bench/out/suite_<split> (hard_<split> with --hard, suite with --legacy)")
     a = ap.parse_args(argv)
     if a.legacy:
         out, configs = Path(a.out or ROOT / "bench" / "out" / "suite"), legacy_configs(a.frames, not a.no_video)
     else:
         if a.split not in SPLITS:
             ap.error(f"unknown split {a.split}")
-        out, configs = Path(a.out or ROOT / "bench" / "out" / f"suite_{a.split}"), recipe_configs(a.split, a.frames, not a.no_video)
+        stem = "hard" if a.hard else "suite"
+        out = Path(a.out or ROOT / "bench" / "out" / f"{stem}_{a.split}")
+        configs = recipe_configs(a.split, a.frames, not a.no_video, hard=a.hard)
     summary = {}
     print(f"{'sequence':40s} obj/frame  size p10/p50/p90 px   missed  FP/frame  low-score")
     for name, cfg in configs:

@@ -279,6 +279,12 @@ class GcsCommand:
 class ScenarioConfig:
     """Everything a recording depends on (with ``seed``).
 
+    ``mount_wobble_deg``: RMS per axis (roll, pitch, yaw) of a soft fixed camera mount's rotation
+    against the airframe, band 2–5 Hz (companion.sim.flight). 0 (default): a rigid mount. The
+    telemetry (ATTITUDE of the airframe) does not contain it, so telemetry-only camera-motion
+    compensation misses ≈ f · 2π f_w · wobble / fps px RMS per frame pair (≈ 12 px at 1°, 3.5 Hz,
+    30 fps, f = 914 px) while image registration sees it (motion blur, when on, includes it).
+
     ``detector`` is a :class:`DetectorNoise` ("clean", the default) or :class:`VisDroneDetector`
     spec; a model name ("clean" | "visdrone") is accepted and replaced by that model's defaults.
     """
@@ -293,6 +299,7 @@ class ScenarioConfig:
     mount_roll_deg: float = 0.0
     mount_pitch_deg: float = -90.0
     mount_yaw_deg: float = 0.0
+    mount_wobble_deg: float = 0.0
     capture_delay_s: float = 0.03
     frame_jitter_s: float = 0.0005
     flight: FlightSpec = field(default_factory=FlightSpec)
@@ -321,6 +328,8 @@ class ScenarioConfig:
             object.__setattr__(self, "detector", detector_model(self.detector))
         if self.fps <= 0:
             raise ValueError(f"fps must be > 0, got {self.fps}")
+        if self.mount_wobble_deg < 0:
+            raise ValueError(f"mount_wobble_deg must be >= 0, got {self.mount_wobble_deg}")
 
     def with_(self, **kw) -> "ScenarioConfig":
         """A copy with fields replaced (nested specs are replaced whole)."""

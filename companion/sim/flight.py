@@ -16,7 +16,12 @@ Model
    (yaw_osc_deg, yaw_osc_period_s) and a constant rate (yaw_rate_dps).
 4. Real-attitude mode replaces 2–3 with the log's roll/pitch/yaw, and 1's velocity with the log's
    horizontal velocity where the log has one.
-5. A gimbal holds an earth-frame camera attitude (pitch, and yaw following the vehicle through a
+5. A soft (damped) camera mount may wobble relative to the airframe (``mount_wobble_deg``, fixed
+   mounts only): roll/pitch/yaw of the camera against the body, each a band-limited 2–5 Hz signal
+   of that RMS, ``R_ned_cam = R_ned_body · Rzyx(wobble) · R_body_cam``. The autopilot's ATTITUDE
+   does not see it (it measures the airframe), so the telemetry homography misses this rotation
+   while the image shows it — the case where telemetry-only CMC fails.
+6. A gimbal holds an earth-frame camera attitude (pitch, and yaw following the vehicle through a
    0.5 s low-pass or pointing at the point of interest) plus a slow residual; its quaternion
    rotates the nominal camera frame, ``R_ned_cam = R(q_earth) C0``.
 
@@ -37,6 +42,7 @@ __all__ = ["DT", "Trajectory", "build_trajectory", "smooth_noise"]
 
 DT = 0.002
 G = 9.80665
+WOBBLE_HZ = (2.0, 5.0)  # band of a soft camera mount's wobble (ScenarioConfig.mount_wobble_deg)
 
 
 def smooth_noise(rng: np.random.Generator, t: np.ndarray, rms: float, f_lo: float, f_hi: float, n: int = 6) -> np.ndarray:
@@ -76,7 +82,8 @@ class Trajectory:
 
     pos (K, 3) NED m; vel (K, 3) m/s; rpy (K, 3) rad (yaw unwrapped); omega (K, 3) body rad/s;
     gimbal_rpy (K, 3) earth-frame camera attitude of the gimbal (or None); poi (3,) NED point of
-    interest (orbit centre / scene centre).
+    interest (orbit centre / scene centre); wobble_rpy (K, 3) the camera's rotation against the
+    airframe on a soft mount (roll, pitch, yaw; None: rigid mount; never in the telemetry).
     """
 
     t: np.ndarray
@@ -86,6 +93,7 @@ class Trajectory:
     omega: np.ndarray
     gimbal_rpy: np.ndarray | None
     poi: np.ndarray
+    wobble_rpy: np.ndarray | None = None
 
     def _interp(self, arr: np.ndarray, times) -> np.ndarray:
         times = np.atleast_1d(np.asarray(times, dtype=np.float64))
@@ -109,6 +117,14 @@ class Trajectory:
     def R_ned_body(self, times) -> np.ndarray:
         a = self.attitude(times)
         return euler_to_matrix(a[:, 0], a[:, 1], a[:, 2])
+
+    def R_body_mount(self, times) -> np.ndarray:
+        """(N, 3, 3) the camera mount's rotation against the airframe (identity on a rigid mount)."""
+        n = len(np.atleast_1d(times))
+        if self.wobble_rpy is None:
+            return np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        w = self._interp(self.wobble_rpy, times)
+        return euler_to_matrix(w[:, 0], w[:, 1], w[:, 2])
 
     def gimbal_attitude(self, times) -> np.ndarray:
         if self.gimbal_rpy is None:
@@ -311,4 +327,11 @@ def build_trajectory(
             ],
             axis=1,
         )
-    return Trajectory(t=t, pos=pos, vel=vel, rpy=rpy, omega=omega_b, gimbal_rpy=gimbal_rpy, poi=poi)
+    wobble = None
+    if cfg.mount_wobble_deg > 0:  # drawn last and only when used: other presets keep their streams
+        if cfg.gimbal is not None:
+            raise ValueError("mount_wobble_deg applies to a fixed camera mount; this scenario has a gimbal")
+        w = math.radians(cfg.mount_wobble_deg)
+        wobble = np.stack([w * smooth_noise(rng, t, 1.0, WOBBLE_HZ[0], WOBBLE_HZ[1], 5) for _ in range(3)], axis=1)
+    return Trajectory(t=t, pos=pos, vel=vel, rpy=rpy, omega=omega_b, gimbal_rpy=gimbal_rpy, poi=poi,
+                      wobble_rpy=wobble)

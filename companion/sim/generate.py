@@ -41,7 +41,7 @@ from dmtrack.geometry.rotations import quat_to_matrix
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Recording", "Scenario", "generate", "generate_trajectories", "build_scenario", "COMMAND_IDS"]
+__all__ = ["Recording", "Scenario", "generate", "generate_trajectories", "build_scenario", "exposure_motion_px", "COMMAND_IDS"]
 
 COMMAND_IDS = {"track_point": 2004, "track_rect": 2005, "stop": 2010, "select": 31010}
 MAX_RANGE_M = 350.0
@@ -100,12 +100,13 @@ def make_camera(cfg: ScenarioConfig) -> CameraModel:
 
 def camera_poses(cfg: ScenarioConfig, camera: CameraModel, traj: Trajectory, times: np.ndarray):
     """True camera centre (N, 3) and R_ned_cam (N, 3, 3) at sim times (camera at the vehicle's
-    position; a gimbal holds its earth-frame attitude)."""
+    position; a gimbal holds its earth-frame attitude; a soft fixed mount adds its wobble, which the
+    telemetry never sees)."""
     pos = traj.position(times)
     if cfg.gimbal is not None:
         R = quat_to_matrix(traj.gimbal_quat_earth(times)) @ C0
     else:
-        R = traj.R_ned_body(times) @ camera.R_body_cam
+        R = traj.R_ned_body(times) @ traj.R_body_mount(times) @ camera.R_body_cam
     return pos, R
 
 
@@ -336,6 +337,19 @@ def _write_tlog(sc: Scenario, root: Path, commands: list[dict]) -> dict:
     return facts
 
 
+def exposure_motion_px(sc: Scenario, f: int) -> np.ndarray | None:
+    """Image motion (2,) px of the ground point at the image centre during frame ``f``'s exposure
+    (from exposure − exposure_s/2 to + exposure_s/2): the motion-blur length and direction the
+    renderer applies; None where the centre ray misses the ground (sky)."""
+    cfg = sc.cfg
+    half = cfg.render.exposure_s / 2
+    p, R = camera_poses(cfg, sc.camera, sc.traj, np.array([sc.exposure[f] - half, sc.exposure[f] + half]))
+    centre = sc.camera.intersect_ground([[cfg.width / 2, cfg.height / 2]], sc.cam_pos[f], sc.cam_R[f])
+    if not np.all(np.isfinite(centre)):
+        return None
+    return sc.camera.project(centre, p[1], R[1])[0] - sc.camera.project(centre, p[0], R[0])[0]
+
+
 def _render_video(sc: Scenario, texture, root: Path, progress=None) -> dict:
     from companion.sim.renderer import Renderer
     from companion.sim.video import VideoWriter
@@ -348,15 +362,7 @@ def _render_video(sc: Scenario, texture, root: Path, progress=None) -> dict:
         for f in range(cfg.frames):
             idx = np.flatnonzero(T.alive[f])
             corners = box_corners(T.pos[f, idx], T.heading[f, idx], T.size[idx])
-            motion = None
-            if cfg.render.motion_blur:
-                half = cfg.render.exposure_s / 2
-                p, R = camera_poses(cfg, sc.camera, sc.traj, np.array([sc.exposure[f] - half, sc.exposure[f] + half]))
-                centre = sc.camera.intersect_ground([[cfg.width / 2, cfg.height / 2]], sc.cam_pos[f], sc.cam_R[f])
-                if np.all(np.isfinite(centre)):
-                    uv0 = sc.camera.project(centre, p[0], R[0])[0]
-                    uv1 = sc.camera.project(centre, p[1], R[1])[0]
-                    motion = uv1 - uv0
+            motion = exposure_motion_px(sc, f) if cfg.render.motion_blur else None
             img = r.render(sc.cam_pos[f], sc.cam_R[f], corners, T.color[idx], f, motion)
             vw.write(img, sc.stamps[f])
             if progress is not None:

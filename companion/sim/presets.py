@@ -22,6 +22,21 @@
 |                    | (water, fog: hard image registration)    |                             |       |
 | jerky_blur         | as jerky, 33 ms exposure (motion blur)   | as jerky                    | 60 ms |
 | jerky_lowbitrate   | as jerky, libx264 crf 44 (blocky video)  | as jerky                    | 60 ms |
+| jerky_featureless  | as jerky, texture contrast 0 (uniform    | as jerky                    | 60 ms |
+|                    | ground: only movers and noise to track)  |                             |       |
+| jerky_spin         | as jerky, yaw ±30° @ 3 s (63°/s peak),   | as jerky                    | 60 ms |
+|                    | 20 ms exposure (blur along the rotation) |                             |       |
+| jerky_wobble       | as jerky, soft camera mount wobbling 1°  | as jerky + wobble the       | 60 ms |
+|                    | RMS at 2–5 Hz against the airframe       | telemetry does not see      |       |
+| large_movers       | along a road at 14 m, 3 m/s, jerky       | fixed, 55° below horizon    | 60 ms |
+|                    | attitude; buses and trucks fill the view |                             |       |
+
+Hard-registration presets (issue 14; ``bench/make_suite.py --hard``): *image-hard* — jerky_water,
+jerky_featureless (too little ground texture: the image fit locks on movers or fails),
+jerky_blur, jerky_spin (blur, large inter-frame rotation), jerky_lowbitrate (compression blocks),
+large_movers (movers cover much of the frame, so RANSAC's dominant motion may be theirs);
+*telemetry-hard* — jerky_wobble (the camera rotates in ways the autopilot's attitude does not
+report; ≈ 12 px RMS per frame pair missing from the telemetry homography).
 
 Every preset is 30 fps, 1280×720, 70° horizontal field of view and the "clean" detector
 (:class:`~companion.sim.config.DetectorNoise`) unless overridden: ``fps=10 | 15 | 30 | 60``,
@@ -156,6 +171,23 @@ PRESETS["jerky_blur"] = replace(PRESETS["jerky"], preset="jerky_blur",
                                 render=replace(PRESETS["jerky"].render, exposure_s=0.033))
 PRESETS["jerky_lowbitrate"] = replace(PRESETS["jerky"], preset="jerky_lowbitrate",
                                       render=replace(PRESETS["jerky"].render, crf=44))
+PRESETS["jerky_featureless"] = replace(PRESETS["jerky"], preset="jerky_featureless",
+                                       render=replace(PRESETS["jerky"].render, texture_contrast=0.0))
+PRESETS["jerky_spin"] = replace(PRESETS["jerky"], preset="jerky_spin",
+                                flight=replace(PRESETS["jerky"].flight, yaw_osc_deg=30.0, yaw_osc_period_s=3.0),
+                                render=replace(PRESETS["jerky"].render, exposure_s=0.020))
+PRESETS["jerky_wobble"] = replace(PRESETS["jerky"], preset="jerky_wobble", mount_wobble_deg=1.0)
+PRESETS["large_movers"] = ScenarioConfig(
+    preset="large_movers",
+    mount_pitch_deg=-55.0,
+    capture_delay_s=0.060,
+    attitude_rate_hz=100.0,
+    flight=FlightSpec(kind="highway", altitude_m=14.0, speed_mps=3.0, heading_deg=40.0, roll_steps_deg=3.0,
+                      yaw_steps_deg=5.0, yaw_step_every_s=2.5, vibration_deg=0.2),
+    targets=TargetSpec(n_car=6, n_van=4, n_truck=8, n_bus=6, n_pedestrian=4, spawn_per_s=1.5, road_bias=0.95,
+                       static_fraction=0.1, vehicle_speed_mps=8.0),
+    render=RenderSpec(motion_blur=True, sensor_noise=3.0),
+)
 
 
 def preset_names() -> list[str]:
