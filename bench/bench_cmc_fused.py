@@ -100,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", choices=("tune", "test"), default="test")
     p.add_argument("--extra", type=Path, nargs="*", default=[], help="more folders of recordings (any seed)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "cmc_fused.json")
+    p.add_argument("--no-companion", action="store_true", help="skip the companion replay column (faster)")
     p.add_argument("--timing", type=Path, default=None, help="only the CPU cost per frame on this recording")
     a = p.parse_args(argv)
     if a.timing is not None:
@@ -127,17 +128,18 @@ def main(argv: list[str] | None = None) -> int:
             r = {"seq": d.name, "in_split": in_split}
             for m in MODES:
                 r[m] = run_one(d, m)
-            out = Path(tmp) / d.name
-            s = companion_run(d, out)
-            c = evaluate_mot(d / "gt" / "gt.txt", out / "tracks.txt").combined
-            r["companion"] = {"HOTA": c["HOTA"], "IDF1": c["IDF1"], "MOTA": c["MOTA"], "cmc_sources": s["cmc_sources"],
-                              "capture_latency_s": s["capture_latency_s"], "cmc": s["cmc"]}
+            if not a.no_companion:
+                out = Path(tmp) / d.name
+                s = companion_run(d, out)
+                c = evaluate_mot(d / "gt" / "gt.txt", out / "tracks.txt").combined
+                r["companion"] = {"HOTA": c["HOTA"], "IDF1": c["IDF1"], "MOTA": c["MOTA"], "cmc_sources": s["cmc_sources"],
+                                  "capture_latency_s": s["capture_latency_s"], "cmc": s["cmc"]}
             rows.append(r)
-            print(f"{d.name:40s} " + "  ".join(f"{k} {r[k]['HOTA']:.1f}/{r[k]['IDF1']:.1f}" for k in MODES + ("companion",))
+            print(f"{d.name:40s} " + "  ".join(f"{k} {r[k]['HOTA']:.1f}/{r[k]['IDF1']:.1f}" for k in MODES + (() if a.no_companion else ("companion",)))
                   + f"  fused ms {r['auto']['cmc_ms']:.2f} sources {r['auto']['counts']}", file=sys.stderr, flush=True)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(rows, indent=2, default=str))
-    cols = MODES + ("companion",)
+    cols = MODES + (() if a.no_companion else ("companion",))
     print("| recording | " + " | ".join(f"{LABEL[c]} HOTA / IDF1" for c in cols) + " | fused CMC ms/frame | fused frames |")
     print("| --- | " + " | ".join("---:" for _ in cols) + " | ---: | --- |")
     for r in rows:

@@ -127,9 +127,10 @@ def test_poor_image_falls_back_to_telemetry():
     H, name = src.motion_for_frame(2, 0.1, flat)
     assert name == "telemetry" and np.array_equal(H, prior)
     assert src.fallbacks["no fit"] == 2
-    # disagreement: the image moved 20 px, telemetry says 0; limit 10 px → telemetry
+    # disagreement: the image moved 20 px, telemetry says 0; limit 10 px → telemetry (with the
+    # unguided refit switched off: support_ratio inf, the rule before it)
     f0 = texture(7)
-    src = auto([None, np.eye(3)], fusion=FusionConfig(max_disagreement_px=10.0))
+    src = auto([None, np.eye(3)], fusion=FusionConfig(max_disagreement_px=10.0, support_ratio=float("inf")))
     src.motion_for_frame(1, 0.0, f0)
     H, name = src.motion_for_frame(2, 0.1, warp(f0, shift(20.0, 0.0)))
     assert name == "telemetry" and np.array_equal(H, np.eye(3)) and src.fallbacks["disagreement"] == 1
@@ -155,10 +156,39 @@ def test_latency_unknown_image_runs_unguided():
     src.motion_for_frame(1, 0.0, f0)
     H, name = src.motion_for_frame(2, 0.1, warp(f0, Ht))
     assert name == "image" and corner_error(H, Ht) < 1.0
-    src = auto([None, wrong])                            # known: the wrong prior gates all out → telemetry
+    # known: the wrong prior gates all out → telemetry (refit off) ...
+    src = auto([None, wrong], fusion=FusionConfig(support_ratio=float("inf")))
     src.motion_for_frame(1, 0.0, f0)
     H, name = src.motion_for_frame(2, 0.1, warp(f0, Ht))
     assert name == "telemetry" and np.array_equal(H, wrong)
+    # ... or, by default, the unguided refit, which the wrong prior explains nowhere (support 0)
+    src = auto([None, wrong])
+    src.motion_for_frame(1, 0.0, f0)
+    H, name = src.motion_for_frame(2, 0.1, warp(f0, Ht))
+    assert name == "image" and corner_error(H, Ht) < 1.0 and src.overruled["no fit"] == 1
+
+
+def test_image_overrules_telemetry_only_with_more_support():
+    """Telemetry misses a 30 px camera shift (a soft mount's wobble): the guided fit gates every
+    match out, the unguided refit explains them (≈ all inliers) and telemetry explains none →
+    'image', its H within 1 px. Where the prior is right the guided fit is good and no refit runs
+    (flat images: test_poor_image_falls_back_to_telemetry, the refit fails too)."""
+    f0 = texture(11)
+    Ht = known_H(0.5, 4.0, -3.0)
+    missed = shift(30.0, -10.0) @ Ht                    # what the camera really did
+    src = auto([None, Ht])
+    src.motion_for_frame(1, 0.0, f0)
+    H, name = src.motion_for_frame(2, 0.1, warp(f0, missed))
+    last = src.image.estimator.last
+    assert name == "image" and corner_error(H, missed) < 1.0
+    assert last.prior_support == 0 and last.inliers >= 20 and not last.prior
+    assert last.agreement_px == pytest.approx(grid_distance(missed, Ht, (H_, W)), abs=1.0)
+    assert src.summary()["telemetry_overruled"] == {"no fit": 1}
+    # support: the prior explains 0 matches, so any finite ratio lets the refit in; a prior that is
+    # right everywhere (support = tracked) with a mover-free image needs no refit at all (guided OK)
+    src = auto([None, missed])
+    src.motion_for_frame(1, 0.0, f0)
+    assert src.motion_for_frame(2, 0.1, warp(f0, missed))[1] == "fused"
 
 
 def test_fusion_config_validation():

@@ -227,14 +227,25 @@ class FusionConfig:
                                pair, latency known); with a good image fit the two are blended point by
                                point with weights 1/σ² (σ_image² = rms² · 8 / inliers, the fit's
                                prediction variance for 8 dof); inf: the image fit alone
+    support_ratio       float  when the guided fit is poor, the same frame pair is fitted again without
+                               the prior (ImageMotionEstimator.refit_unguided); that fit is used
+                               (source 'image') when it is good (accepted, RMS ≤ max_rms_px) and its
+                               RANSAC inliers are ≥ support_ratio × the matches the telemetry homography
+                               explains to within ransac_px (prior_support) — the images then show a
+                               camera motion telemetry does not (a soft mount's wobble, a latency error
+                               during a fast rotation). Lower: trusts the image against telemetry sooner,
+                               and a mover covering more than 1/(1 + support_ratio) of the tracked
+                               corners can be taken for the ground; higher: keeps a wrong telemetry
+                               homography longer. inf: never overrule telemetry (the older rule)
     """
 
     max_rms_px: float = 2.5
     max_disagreement_px: float = 30.0
     telemetry_sigma_px: float = float("inf")
+    support_ratio: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px"):
+        for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px", "support_ratio"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FusionConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -250,7 +261,10 @@ class AutoMotionSource(CameraMotionSource):
     case                                             H                                          source
     ===============================================  =========================================  ===========
     ``H_t``, ``g``, latency known, image fit good    image fit steered and gated by ``H_t``     'fused'
-    ``H_t``, ``g``, latency known, image fit poor    ``H_t``                                    'telemetry'
+    ``H_t``, ``g``, latency known, image fit poor,   the unguided refit of the same pair        'image'
+    unguided refit good and ≥ support_ratio × the
+    matches ``H_t`` explains (FusionConfig)
+    ``H_t``, ``g``, latency known, both fits poor    ``H_t``                                    'telemetry'
     ``H_t``, ``g``, latency not yet known            unguided image fit if good, else ``H_t``   'image' | 'telemetry'
     ``H_t``, no ``g``                                ``H_t``                                    'telemetry'
     no ``H_t`` (telemetry stale), ``g``              unguided image fit if it is accepted       'image' | 'none'
@@ -281,6 +295,7 @@ class AutoMotionSource(CameraMotionSource):
         self._using: str | None = None
         self.quality: dict[str, dict[str, list]] = {}     # source -> {'inliers'|'rms_px'|'agreement_px': [...]}
         self.fallbacks: Counter = Counter()                # why a frame with both fell back to telemetry
+        self.overruled: Counter = Counter()                # guided fit poor (why), unguided refit used
 
     def reset(self) -> None:
         for s in (self.telemetry, self.image):
@@ -363,6 +378,14 @@ class AutoMotionSource(CameraMotionSource):
                 if prior is not None and np.isfinite(self.fusion.telemetry_sigma_px):
                     H = self._blend(H, H_t, gray_frame.shape)
                 return H, src
+            if prior is not None and np.isfinite(self.fusion.support_ratio):
+                H_u = image.estimator.refit_unguided()
+                last = image.estimator.last
+                if (H_u is not None and last.rms_px <= self.fusion.max_rms_px
+                        and last.inliers >= self.fusion.support_ratio * max(last.prior_support, 0)):
+                    self.overruled[kind] += 1
+                    self._switch("image", frame_index, "telemetry overruled by the image")
+                    return H_u, "image"
             self.fallbacks[kind] += 1
             self._switch("telemetry", frame_index, "image fit poor")
             return H_t, "telemetry"
@@ -383,6 +406,7 @@ class AutoMotionSource(CameraMotionSource):
         out = super().summary()
         out["latency_known"] = self.latency_known
         out["fallbacks_to_telemetry"] = dict(self.fallbacks)
+        out["telemetry_overruled"] = dict(self.overruled)
         qual = {}
         for src, q in self.quality.items():
             if not q["inliers"]:

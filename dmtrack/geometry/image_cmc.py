@@ -142,6 +142,9 @@ class ImageMotionResult:
     agreement_px float        RMS distance of H from the prior over a 3×3 grid of the frame, full-
                               resolution px (nan without a prior or without H)
     prior      bool           whether a prior steered this estimate
+    prior_support int         tracked matches the prior (when one was given) puts within ransac_px of
+                              where LK found them: how well telemetry explains this frame pair, on the
+                              same terms as ``inliers`` measures the fit (−1: no prior given)
     """
 
     H: np.ndarray | None
@@ -153,6 +156,7 @@ class ImageMotionResult:
     model: str = ""
     agreement_px: float = float("nan")
     prior: bool = False
+    prior_support: int = -1
 
     @property
     def inlier_ratio(self) -> float:
@@ -195,6 +199,7 @@ class ImageMotionEstimator:
         self._prev_raw: np.ndarray | None = None       # pushed, not yet reduced
         self._prev_shape: tuple | None = None
         self._prev_pts: np.ndarray | None = None       # (P, 1, 2) float32 corners of _prev_small
+        self._pair: tuple | None = None                # the last update's inputs, for refit_unguided
         self.last = ImageMotionResult(None, reason="first")
         self.counts = {"ok": 0, "rejected": 0, "bad_frame": 0, "first": 0}
         c = config
@@ -206,7 +211,7 @@ class ImageMotionEstimator:
         self._lk_prior = dict(self._lk, maxLevel=c.prior_lk_levels, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
 
     def reset(self) -> None:
-        self._prev_small = self._prev_raw = self._prev_pts = None
+        self._prev_small = self._prev_raw = self._prev_pts = self._pair = None
         self._prev_shape = None
 
     # -- frames ---------------------------------------------------------------------------------------
@@ -288,8 +293,6 @@ class ImageMotionEstimator:
 
         prior: optional (3, 3) guess of H (undistorted full-resolution px, e.g. from telemetry):
         steers LK, gates the matches and allows a similarity fit from few of them (module docstring)."""
-        cv2 = self._cv2
-        c = self.config
         if prior is not None and not np.all(np.isfinite(prior)):
             prior = None
         f = self._check(gray_frame)
@@ -309,13 +312,36 @@ class ImageMotionEstimator:
         self._prev_small, self._prev_raw, self._prev_shape = small, None, f.shape[:2]
         self._prev_pts = None
         if prev_small is None:
+            self._pair = None
             self.counts["first"] += 1
             self.last = ImageMotionResult(None, reason="first")
             return None
+        self._pair = (prev_small, small, prev_pts, f.shape, prior)
+        return self._fit(prev_small, small, prev_pts, f.shape, prior)
+
+    def refit_unguided(self) -> np.ndarray | None:
+        """The last ``update``'s frame pair fitted again without steering or gating by its prior
+        (full pyramid, every tracked match enters RANSAC), the prior kept only to measure
+        ``prior_support`` and ``agreement_px``: the fused source's second try when the guided fit is
+        poor because the prior itself is wrong (camera motion the telemetry does not see, e.g. a
+        soft mount's wobble, or a latency error at a fast rotation, beyond ``prior_gate_px``).
+        Replaces ``last`` and the points carried into the next frame; None when there is no pair."""
+        if self._pair is None:
+            return None
+        prev_small, small, prev_pts, shape, prior = self._pair
+        return self._fit(prev_small, small, prev_pts, shape, prior, steer=False)
+
+    def _fit(self, prev_small, small, prev_pts, shape, prior, steer: bool = True) -> np.ndarray | None:
+        """One frame pair: LK, (gate), RANSAC, quality (module docstring, 2–4 and a–d). With
+        ``steer`` False a prior is used for the quality figures only."""
+        cv2 = self._cv2
+        c = self.config
+        self._prev_pts = None
         n_corners = 0 if prev_pts is None else len(prev_pts)
-        if n_corners < (c.min_fit_points if prior is not None else c.min_inliers):
+        guided = prior is not None and steer
+        if n_corners < (c.min_fit_points if guided else c.min_inliers):
             return self._reject(n_corners, 0, 0, f"only {n_corners} corners (textureless frame?)")
-        if prior is not None:
+        if guided:
             guess = self._predict(prior, prev_pts)
             nxt, st, _err = cv2.calcOpticalFlowPyrLK(prev_small, small, prev_pts, guess, **self._lk_prior)
         else:
@@ -328,7 +354,7 @@ class ImageMotionEstimator:
         p0 = prev_pts.reshape(-1, 2)[ok]
         p1 = nxt.reshape(-1, 2)[ok]
         n_tracked = len(p0)
-        has_prior = prior is not None
+        has_prior = guided
         need = c.min_fit_points if has_prior else c.min_inliers
         if n_tracked < need:
             return self._reject(n_corners, n_tracked, 0, f"only {n_tracked} corners tracked", has_prior)
@@ -339,8 +365,12 @@ class ImageMotionEstimator:
             p0 = self.camera.undistort_pixels(p0)
             p1 = self.camera.undistort_pixels(p1)
         keep = np.ones(n_tracked, bool)                               # matches that enter the fit
-        if has_prior:
-            keep = np.linalg.norm(apply_homography(prior, p0) - p1, axis=1) <= c.prior_gate_px
+        support = -1
+        if prior is not None:
+            err = np.linalg.norm(apply_homography(prior, p0) - p1, axis=1)
+            support = int(np.sum(err <= c.ransac_px))
+            if has_prior:
+                keep = err <= c.prior_gate_px
         n_keep = int(keep.sum())
         model = "homography"
         if n_keep >= c.min_inliers:
@@ -367,9 +397,9 @@ class ImageMotionEstimator:
         q = np.concatenate([p0[inl], np.ones((n_in, 1))], axis=1) @ H.T
         res = q[:, :2] / q[:, 2:3] - p1[inl]                          # (n_in, 2) px
         rms = float(np.sqrt(np.mean(np.sum(res * res, axis=1))))
-        agree = grid_distance(H, prior, f.shape) if has_prior else float("nan")
+        agree = grid_distance(H, prior, shape) if prior is not None else float("nan")
         self.counts["ok"] += 1
-        self.last = ImageMotionResult(H, n_corners, n_tracked, n_in, rms, "ok", model, agree, has_prior)
+        self.last = ImageMotionResult(H, n_corners, n_tracked, n_in, rms, "ok", model, agree, has_prior, support)
         return H
 
     def _reject(self, corners, tracked, inliers, why: str, prior: bool = False) -> None:
