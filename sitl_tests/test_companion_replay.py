@@ -145,13 +145,15 @@ def test_outputs_are_complete(replay):
 
 
 def test_latency_auto_registers_images_until_the_latency_is_adopted(tmp_path):
-    """--latency auto with no latency_s in camera.yaml: the image alone (no telemetry prior timed
-    with a guessed delay) until the online estimate is adopted, then fused (AutoMotionSource)."""
+    """--latency auto with no latency_s in camera.yaml: the image fit is guided by telemetry timed with
+    0 s until the online estimate is adopted (FusionConfig.guide_unknown_latency; where that timing
+    is too far off, the unguided refit is 'image'), then with the estimate; with the older rule
+    (guide_unknown_latency False) the image runs alone until then (no estimate is adopted before 16
+    pairs, dmtrack.geometry.latency.online_value)."""
     summary = run_recording(REC, tmp_path, latency="auto")
     src = summary["cmc_sources"]
     assert src.get("image", 0) + src.get("fused", 0) + src.get("telemetry", 0) >= 239, src
-    # no estimate is adopted before 16 pairs (dmtrack.geometry.latency.online_value): image only until then
-    assert src.get("image", 0) >= 16 and src.get("fused", 0) >= 100, src
+    assert src.get("fused", 0) >= 200, src
     assert summary["cmc"]["latency_known"] and summary["latency_estimate"] is not None
 
 

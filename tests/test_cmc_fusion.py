@@ -147,15 +147,22 @@ def test_stale_telemetry_falls_back_to_the_image():
 
 
 def test_latency_unknown_image_runs_unguided():
-    """While the capture delay is unknown the prior (timed wrongly) neither steers nor gates."""
+    """While the capture delay is unknown: with guide_unknown_latency False the prior (timed
+    wrongly) neither steers nor gates; by default it does, the guided fit fails on the 200 px error
+    and the unguided refit (support 0 for the prior) gives the image's H."""
     f0 = texture(9)
     Ht = known_H(0.6, 12.0, 4.0)
     wrong = shift(200.0, 0.0) @ Ht                       # far off: would gate every match out
+    src = auto([None, wrong], fusion=FusionConfig(guide_unknown_latency=False))
+    src.latency_known = False
+    src.motion_for_frame(1, 0.0, f0)
+    H, name = src.motion_for_frame(2, 0.1, warp(f0, Ht))
+    assert name == "image" and corner_error(H, Ht) < 1.0 and not src.overruled
     src = auto([None, wrong])
     src.latency_known = False
     src.motion_for_frame(1, 0.0, f0)
     H, name = src.motion_for_frame(2, 0.1, warp(f0, Ht))
-    assert name == "image" and corner_error(H, Ht) < 1.0
+    assert name == "image" and corner_error(H, Ht) < 1.0 and src.overruled["no fit"] == 1
     # known: the wrong prior gates all out → telemetry (refit off) ...
     src = auto([None, wrong], fusion=FusionConfig(support_ratio=float("inf")))
     src.motion_for_frame(1, 0.0, f0)
@@ -196,6 +203,10 @@ def test_fusion_config_validation():
         FusionConfig(max_rms_px=0)
     with pytest.raises(ValueError, match="prior_gate_px"):
         ImageMotionConfig(prior_gate_px=0)
+    with pytest.raises(ValueError, match="support_ratio"):
+        FusionConfig(support_ratio=0)
+    with pytest.raises(ValueError, match="overrule_min_ratio"):
+        FusionConfig(overrule_min_ratio=1.5)
 
 
 def test_blend_is_the_weighted_mean_of_image_and_telemetry():

@@ -112,7 +112,8 @@ def test_large_movers_fill_the_view():
 
 def test_hard_presets_differ_from_jerky_only_where_they_say():
     j = PRESETS["jerky"]
-    assert replace(PRESETS["jerky_featureless"], preset="jerky") == replace(j, render=replace(j.render, texture_contrast=0.0))
+    assert replace(PRESETS["jerky_featureless"], preset="jerky") == replace(
+        j, render=replace(j.render, texture_contrast=0.0), targets=replace(j.targets, static_fraction=0.0))
     assert replace(PRESETS["jerky_wobble"], preset="jerky") == replace(j, mount_wobble_deg=1.0)
     spin = PRESETS["jerky_spin"]
     assert spin.flight.yaw_osc_deg == 30.0 and spin.render.exposure_s == 0.020

@@ -23,7 +23,8 @@
 | jerky_blur         | as jerky, 33 ms exposure (motion blur)   | as jerky                    | 60 ms |
 | jerky_lowbitrate   | as jerky, libx264 crf 44 (blocky video)  | as jerky                    | 60 ms |
 | jerky_featureless  | as jerky, texture contrast 0 (uniform    | as jerky                    | 60 ms |
-|                    | ground: only movers and noise to track)  |                             |       |
+|                    | ground), no parked vehicles: only movers |                             |       |
+|                    | and noise for the image to lock on       |                             |       |
 | jerky_spin         | as jerky, yaw ±30° @ 3 s (63°/s peak),   | as jerky                    | 60 ms |
 |                    | 20 ms exposure (blur along the rotation) |                             |       |
 | jerky_wobble       | as jerky, soft camera mount wobbling 1°  | as jerky + wobble the       | 60 ms |
@@ -172,6 +173,7 @@ PRESETS["jerky_blur"] = replace(PRESETS["jerky"], preset="jerky_blur",
 PRESETS["jerky_lowbitrate"] = replace(PRESETS["jerky"], preset="jerky_lowbitrate",
                                       render=replace(PRESETS["jerky"].render, crf=44))
 PRESETS["jerky_featureless"] = replace(PRESETS["jerky"], preset="jerky_featureless",
+                                       targets=replace(PRESETS["jerky"].targets, static_fraction=0.0),
                                        render=replace(PRESETS["jerky"].render, texture_contrast=0.0))
 PRESETS["jerky_spin"] = replace(PRESETS["jerky"], preset="jerky_spin",
                                 flight=replace(PRESETS["jerky"].flight, yaw_osc_deg=30.0, yaw_osc_period_s=3.0),

@@ -237,17 +237,37 @@ class FusionConfig:
                                and a mover covering more than 1/(1 + support_ratio) of the tracked
                                corners can be taken for the ground; higher: keeps a wrong telemetry
                                homography longer. inf: never overrule telemetry (the older rule)
+    overrule_min_ratio  float  and that refit's inliers must be at least this share of the tracked
+                               corners (0.25 = ImageMotionConfig.min_inlier_ratio: no extra condition).
+                               Higher asks the images to be nearly unanimous before they overrule
+                               telemetry: the refits of a wobbling mount have ratios ≥ 0.95 in 90 % of
+                               frames, those on moving-only textureless ground (RANSAC picks a group of
+                               movers) 0.59 median; but 0.9 lost 4.9 HOTA on the tune hard suite
+                               (53.2 → 48.3, bench/RESULTS_cmc.md): the frames it refuses go to a
+                               telemetry homography timed with a latency not yet known, and one such
+                               frame in a fast rotation costs more than a mover-biased fit
+    guide_unknown_latency bool True: the telemetry prior steers and gates the image fit even while the
+                               capture latency is not yet known (the app's first seconds; offline, a
+                               whole textureless video the image latency estimate never settles on),
+                               timed with the latency in use (0 s until adopted); where that timing
+                               error exceeds the gate, the unguided refit (support_ratio) takes over.
+                               False: unguided image fit until the latency is known (the older rule;
+                               on moving-only, textureless ground it locks on movers)
     """
 
     max_rms_px: float = 2.5
     max_disagreement_px: float = 30.0
     telemetry_sigma_px: float = float("inf")
     support_ratio: float = 2.0
+    overrule_min_ratio: float = 0.25
+    guide_unknown_latency: bool = True
 
     def __post_init__(self) -> None:
         for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px", "support_ratio"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FusionConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.overrule_min_ratio <= 1:
+            raise ValueError(f"FusionConfig.overrule_min_ratio must be in (0, 1], got {self.overrule_min_ratio!r}")
 
 
 @register_cmc_source("auto")
@@ -262,10 +282,13 @@ class AutoMotionSource(CameraMotionSource):
     ===============================================  =========================================  ===========
     ``H_t``, ``g``, latency known, image fit good    image fit steered and gated by ``H_t``     'fused'
     ``H_t``, ``g``, latency known, image fit poor,   the unguided refit of the same pair        'image'
-    unguided refit good and ≥ support_ratio × the
-    matches ``H_t`` explains (FusionConfig)
+    unguided refit good, ≥ support_ratio × the
+    matches ``H_t`` explains and inlier ratio ≥
+    overrule_min_ratio (FusionConfig)
     ``H_t``, ``g``, latency known, both fits poor    ``H_t``                                    'telemetry'
-    ``H_t``, ``g``, latency not yet known            unguided image fit if good, else ``H_t``   'image' | 'telemetry'
+    ``H_t``, ``g``, latency not yet known            as known, ``H_t`` timed with the latency   as above
+                                                     in use (guide_unknown_latency; False: the
+                                                     unguided fit if good, else ``H_t``)
     ``H_t``, no ``g``                                ``H_t``                                    'telemetry'
     no ``H_t`` (telemetry stale), ``g``              unguided image fit if it is accepted       'image' | 'none'
     neither                                          None                                       'none'
@@ -278,8 +301,10 @@ class AutoMotionSource(CameraMotionSource):
     telemetry homography carries the attitude's slow bias and the capture-delay error; telemetry
     wins when the image has too little texture, blur or a mover filling the view. *Latency not yet
     known* (``latency_known`` False, set by the app while its online estimate settles): a prior
-    timed with a wrong capture delay would steer and gate the fit wrongly, so the image runs
-    unguided and telemetry only fills in where it fails.
+    timed with a wrong capture delay steers and gates the fit wrongly where that error exceeds the
+    gate; the unguided refit then takes over, so the prior is used from the first frame
+    (``guide_unknown_latency``). Without it an unguided fit on ground with no texture of its own
+    follows the movers (measured: bench/RESULTS_cmc.md, jerky_featureless).
 
     Every frame's source and quality (inliers, RMS, agreement with the prior) is logged at DEBUG
     and summarised in :meth:`summary`.
@@ -309,6 +334,8 @@ class AutoMotionSource(CameraMotionSource):
             log.info("camera motion: using %s from frame %d", to, frame_index)
         elif to in ("telemetry", "fused") and self._using in ("image", "none") and why != "image fit poor":
             log.info("camera motion: telemetry back at frame %d (%s)", frame_index, to)
+        elif why == "telemetry overruled by the image":
+            log.info("camera motion: image from frame %d (%s)", frame_index, why)
         elif to in ("image", "none") and why:
             log.warning("camera motion: telemetry unavailable at frame %d (%s); falling back to %s", frame_index, why, to)
         else:
@@ -369,7 +396,7 @@ class AutoMotionSource(CameraMotionSource):
             if image is None:
                 self._switch("telemetry", frame_index, "no video")
                 return H_t, "telemetry"
-            prior = H_t if self.latency_known else None
+            prior = H_t if (self.latency_known or self.fusion.guide_unknown_latency) else None
             H = image.estimator.update(gray_frame, prior=prior)
             kind, poor = self._poor(H, prior)
             if not kind:
@@ -382,6 +409,7 @@ class AutoMotionSource(CameraMotionSource):
                 H_u = image.estimator.refit_unguided()
                 last = image.estimator.last
                 if (H_u is not None and last.rms_px <= self.fusion.max_rms_px
+                        and last.inlier_ratio >= self.fusion.overrule_min_ratio
                         and last.inliers >= self.fusion.support_ratio * max(last.prior_support, 0)):
                     self.overruled[kind] += 1
                     self._switch("image", frame_index, "telemetry overruled by the image")

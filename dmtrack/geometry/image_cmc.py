@@ -30,7 +30,12 @@ c. the fit is RANSAC ``H`` with ≥ ``min_inliers`` gated matches, else a RANSAC
    ``min_fit_points``;
 d. quality: inliers, inlier ratio (over the LK-tracked points, so a mover filling the view that the
    gate removes lowers it), RMS residual, and ``agreement_px``, the RMS distance between ``H`` and
-   ``H_p`` over a 3×3 grid of the frame. The caller's fusion rule reads these.
+   ``H_p`` over a 3×3 grid of the frame, and ``prior_support``, the tracked matches ``H_p`` itself
+   puts within ``ransac_px``. The caller's fusion rule reads these.
+e. ``refit_unguided()`` fits the same frame pair again with the prior out of the search (full
+   pyramid, no gate; the prior only measured): where the prior is wrong by more than the gate —
+   camera motion telemetry does not see — the guided fit fails while this one explains the
+   matches, and ``inliers`` against ``prior_support`` says which of the two the images support.
 
 Where the scene is not a plane (oblique views, buildings, trees) one homography is exact only for
 the points of one plane (or for a pure rotation); elsewhere the residual is parallax,
