@@ -16,6 +16,9 @@ CMC ms/frame is track_offline's wall time of the CMC step (decoding excluded), o
 
     python bench/bench_cmc_fused.py --timing bench/out/suite_test_fused/00_city_drift_clean_30fps_video
 
+``--fusion support_ratio=inf guide_unknown_latency=0``: the same with other FusionConfig defaults (here
+the rule before the unguided refit), to compare rules on the same recordings and machine.
+
 ``--timing REC``: the CPU time of this thread (``time.thread_time``: what a frame costs, not what
 the 2 shared cores of this machine let it take in wall time) of ``motion_for_frame`` per frame for
 the telemetry, image and auto (fused) sources over REC's video, decoded to gray beforehand
@@ -87,6 +90,26 @@ def timing(rec: Path, frames: int = 150) -> dict:
     return out
 
 
+def set_fusion_defaults(pairs: list[str]) -> None:
+    """KEY=VALUE FusionConfig fields become the defaults of every auto source built in this process
+    (AutoMotionSource builds ``FusionConfig()`` when given none); ValueError names a bad pair."""
+    import dataclasses
+    import functools
+
+    from dmtrack.geometry import cmc
+
+    fields = {f.name: f.type for f in dataclasses.fields(cmc.FusionConfig)}
+    kw = {}
+    for pair in pairs:
+        key, _, value = pair.partition("=")
+        if key not in fields or not value:
+            raise SystemExit(f"--fusion {pair!r}: expected KEY=VALUE with KEY one of {', '.join(fields)}")
+        kw[key] = bool(int(value)) if fields[key] in (bool, "bool") else float(value)
+    cmc.FusionConfig(**kw)                         # validates
+    cmc.FusionConfig = functools.partial(cmc.FusionConfig, **kw)
+    print(f"fusion: {kw}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     import cv2
 
@@ -101,8 +124,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--extra", type=Path, nargs="*", default=[], help="more folders of recordings (any seed)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "cmc_fused.json")
     p.add_argument("--no-companion", action="store_true", help="skip the companion replay column (faster)")
+    p.add_argument("--fusion", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="FusionConfig fields for every auto source of this run (bench only), e.g. the rule "
+                        "before the unguided refit: support_ratio=inf guide_unknown_latency=0")
     p.add_argument("--timing", type=Path, default=None, help="only the CPU cost per frame on this recording")
     a = p.parse_args(argv)
+    if a.fusion:
+        set_fusion_defaults(a.fusion)
     if a.timing is not None:
         t = timing(a.timing)
         print(f"CMC CPU time per frame, {t['size']}, {t['frames']} frames, one thread ({a.timing.name}):")
