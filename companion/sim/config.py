@@ -282,8 +282,10 @@ class ScenarioConfig:
     ``mount_wobble_deg``: RMS per axis (roll, pitch, yaw) of a soft fixed camera mount's rotation
     against the airframe, band 2–5 Hz (companion.sim.flight). 0 (default): a rigid mount. The
     telemetry (ATTITUDE of the airframe) does not contain it, so telemetry-only camera-motion
-    compensation misses ≈ f · 2π f_w · wobble / fps px RMS per frame pair (≈ 12 px at 1°, 3.5 Hz,
-    30 fps, f = 914 px) while image registration sees it (motion blur, when on, includes it).
+    compensation misses ≈ f · 2π f_w · wobble / fps px RMS per axis and frame pair (≈ 12 px at 1°,
+    3.5 Hz, 30 fps, f = 914 px; the image centre, moved by the two axes across the optical axis,
+    by 16.6 px RMS, 26 px p90 in jerky_wobble, tests/test_sim_hard.py) while image registration
+    sees it (motion blur, when on, includes it).
 
     ``detector`` is a :class:`DetectorNoise` ("clean", the default) or :class:`VisDroneDetector`
     spec; a model name ("clean" | "visdrone") is accepted and replaced by that model's defaults.

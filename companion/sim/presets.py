@@ -37,7 +37,7 @@ jerky_featureless (too little ground texture: the image fit locks on movers or f
 jerky_blur, jerky_spin (blur, large inter-frame rotation), jerky_lowbitrate (compression blocks),
 large_movers (movers cover much of the frame, so RANSAC's dominant motion may be theirs);
 *telemetry-hard* — jerky_wobble (the camera rotates in ways the autopilot's attitude does not
-report; ≈ 12 px RMS per frame pair missing from the telemetry homography).
+report; the image centre moves 16.6 px RMS per frame pair more than the telemetry homography says).
 
 Every preset is 30 fps, 1280×720, 70° horizontal field of view and the "clean" detector
 (:class:`~companion.sim.config.DetectorNoise`) unless overridden: ``fps=10 | 15 | 30 | 60``,
