@@ -75,6 +75,7 @@ HARD_RECIPE: list[tuple[str, str, float, bool]] = [
     ("jerky_lowbitrate", "clean", 30, True),
     ("large_movers", "clean", 30, True),
     ("jerky_wobble", "clean", 30, True),
+    ("jerky_sea", "clean", 30, True),
 ]
 HARD_SEED_OFFSET = 500
 

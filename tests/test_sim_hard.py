@@ -110,6 +110,31 @@ def test_large_movers_fill_the_view():
     assert cover("jerky")[1] < 0.05
 
 
+def test_sea_leaves_too_few_corners_for_an_image_fit():
+    """jerky_sea: uniform ground and 7 movers; the Shi–Tomasi corners of a rendered frame (the image
+    CMC's own detector settings) are far fewer than on jerky_featureless (35–40 movers)."""
+    from dmtrack.geometry.image_cmc import ImageMotionConfig
+
+    def corners(name):
+        sc, tex = build_scenario(get_preset(name, seed=1600, frames=3, width=640, height=360))
+        from companion.sim.targets import box_corners
+
+        r = Renderer(tex, sc.camera.K, 640, 360, np.random.default_rng(0), 0.0)
+        T = sc.targets
+        idx = np.flatnonzero(T.alive[1])
+        img = r.render(sc.cam_pos[1], sc.cam_R[1], box_corners(T.pos[1, idx], T.heading[1, idx], T.size[idx]),
+                       T.color[idx], 1)
+        c = ImageMotionConfig()
+        g = cv2.resize(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), (320, 180), interpolation=cv2.INTER_AREA)
+        pts = cv2.goodFeaturesToTrack(g, maxCorners=c.max_corners, qualityLevel=c.quality_level,
+                                      minDistance=c.min_distance, blockSize=c.block_size)
+        return 0 if pts is None else len(pts), len(idx)
+
+    (n_sea, movers_sea), (n_fl, movers_fl) = corners("jerky_sea"), corners("jerky_featureless")
+    assert movers_sea < movers_fl / 3
+    assert n_sea < n_fl / 2
+
+
 def test_hard_presets_differ_from_jerky_only_where_they_say():
     j = PRESETS["jerky"]
     assert replace(PRESETS["jerky_featureless"], preset="jerky") == replace(

@@ -25,6 +25,8 @@
 | jerky_featureless  | as jerky, texture contrast 0 (uniform    | as jerky                    | 60 ms |
 |                    | ground), no parked vehicles: only movers |                             |       |
 |                    | and noise for the image to lock on       |                             |       |
+| jerky_sea          | as jerky_featureless with 7 movers (open | as jerky                    | 60 ms |
+|                    | water, a few boats): too few corners     |                             |       |
 | jerky_spin         | as jerky, yaw ±30° @ 3 s (63°/s peak),   | as jerky                    | 60 ms |
 |                    | 20 ms exposure (blur along the rotation) |                             |       |
 | jerky_wobble       | as jerky, soft camera mount wobbling 1°  | as jerky + wobble the       | 60 ms |
@@ -33,7 +35,8 @@
 |                    | attitude; buses and trucks fill the view |                             |       |
 
 Hard-registration presets (issue 14; ``bench/make_suite.py --hard``): *image-hard* — jerky_water,
-jerky_featureless (too little ground texture: the image fit locks on movers or fails),
+jerky_featureless, jerky_sea (too little ground texture: the image fit locks on movers or, with
+few of them, fails),
 jerky_blur, jerky_spin (blur, large inter-frame rotation), jerky_lowbitrate (compression blocks),
 large_movers (movers cover much of the frame, so RANSAC's dominant motion may be theirs);
 *telemetry-hard* — jerky_wobble (the camera rotates in ways the autopilot's attitude does not
@@ -175,6 +178,9 @@ PRESETS["jerky_lowbitrate"] = replace(PRESETS["jerky"], preset="jerky_lowbitrate
 PRESETS["jerky_featureless"] = replace(PRESETS["jerky"], preset="jerky_featureless",
                                        targets=replace(PRESETS["jerky"].targets, static_fraction=0.0),
                                        render=replace(PRESETS["jerky"].render, texture_contrast=0.0))
+PRESETS["jerky_sea"] = replace(PRESETS["jerky_featureless"], preset="jerky_sea",
+                               targets=replace(PRESETS["jerky"].targets, n_car=5, n_van=1, n_truck=1, n_bus=0,
+                                               n_pedestrian=0, spawn_per_s=0.2, static_fraction=0.0))
 PRESETS["jerky_spin"] = replace(PRESETS["jerky"], preset="jerky_spin",
                                 flight=replace(PRESETS["jerky"].flight, yaw_osc_deg=30.0, yaw_osc_period_s=3.0),
                                 render=replace(PRESETS["jerky"].render, exposure_s=0.020))
