@@ -136,6 +136,21 @@ def test_poor_image_falls_back_to_telemetry():
     assert name == "telemetry" and np.array_equal(H, np.eye(3)) and src.fallbacks["disagreement"] == 1
 
 
+def test_unknown_latency_and_poor_image_can_give_no_compensation():
+    """Flat frames while the latency is unknown: telemetry (timed with 0 s) by default, nothing with
+    telemetry_before_latency False; once the latency is known, telemetry either way."""
+    flat = np.full((H_, W), 100, np.uint8)
+    prior = known_H(0.4, 8.0, 1.0)
+    for before, expect in ((True, "telemetry"), (False, "none")):
+        src = auto([prior, prior, prior], fusion=FusionConfig(telemetry_before_latency=before))
+        src.latency_known = False
+        src.motion_for_frame(1, 0.0, flat)
+        H, name = src.motion_for_frame(2, 0.1, flat)
+        assert name == expect and (H is None) == (expect == "none")
+        src.latency_known = True
+        assert src.motion_for_frame(3, 0.2, flat)[1] == "telemetry"
+
+
 def test_stale_telemetry_falls_back_to_the_image():
     f0 = texture(8)
     Ht = known_H(0.6, -9.0, 4.0)

@@ -253,6 +253,11 @@ class FusionConfig:
                                error exceeds the gate, the unguided refit (support_ratio) takes over.
                                False: unguided image fit until the latency is known (the older rule;
                                on moving-only, textureless ground it locks on movers)
+    telemetry_before_latency bool True: while the latency is not yet known, a frame whose image fits
+                               are all poor takes the telemetry homography timed with the latency in use
+                               (0 s until adopted); False: no compensation on that frame ('none'). A
+                               homography late by the capture delay in a fast rotation is wrong by about
+                               as much as no compensation (bench_cmc_truth.py --latency 0)
     """
 
     max_rms_px: float = 2.5
@@ -261,6 +266,7 @@ class FusionConfig:
     support_ratio: float = 2.0
     overrule_min_ratio: float = 0.25
     guide_unknown_latency: bool = True
+    telemetry_before_latency: bool = True
 
     def __post_init__(self) -> None:
         for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px", "support_ratio"):
@@ -415,6 +421,10 @@ class AutoMotionSource(CameraMotionSource):
                     self._switch("image", frame_index, "telemetry overruled by the image")
                     return H_u, "image"
             self.fallbacks[kind] += 1
+            if not self.latency_known and not self.fusion.telemetry_before_latency:
+                self.reasons[f"latency not yet known; image: {image.estimator.last.reason}"] += 1
+                self._switch("none", frame_index, "image fit poor, latency not yet known")
+                return None, "none"
             self._switch("telemetry", frame_index, "image fit poor")
             return H_t, "telemetry"
         if image is not None:
