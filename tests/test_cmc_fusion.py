@@ -137,8 +137,8 @@ def test_poor_image_falls_back_to_telemetry():
 
 
 def test_unknown_latency_and_poor_image_can_give_no_compensation():
-    """Flat frames while the latency is unknown: telemetry (timed with 0 s) by default, nothing with
-    telemetry_before_latency False; once the latency is known, telemetry either way."""
+    """Flat frames while the latency is unknown: no compensation by default, telemetry (timed with
+    0 s) with telemetry_before_latency True; once the latency is known, telemetry either way."""
     flat = np.full((H_, W), 100, np.uint8)
     prior = known_H(0.4, 8.0, 1.0)
     for before, expect in ((True, "telemetry"), (False, "none")):

@@ -253,11 +253,14 @@ class FusionConfig:
                                error exceeds the gate, the unguided refit (support_ratio) takes over.
                                False: unguided image fit until the latency is known (the older rule;
                                on moving-only, textureless ground it locks on movers)
-    telemetry_before_latency bool True: while the latency is not yet known, a frame whose image fits
-                               are all poor takes the telemetry homography timed with the latency in use
-                               (0 s until adopted); False: no compensation on that frame ('none'). A
-                               homography late by the capture delay in a fast rotation is wrong by about
-                               as much as no compensation (bench_cmc_truth.py --latency 0)
+    telemetry_before_latency bool False: while the latency is not yet known, a frame whose image fits
+                               are all poor gets no compensation ('none'); True: the telemetry homography
+                               timed with the latency in use (0 s until adopted; the older rule). A
+                               homography late by the capture delay is wrong by about as much as no
+                               compensation (bench_cmc_truth.py --latency 0), and mixing it in is worse:
+                               tune jerky_sea (too few corners, latency never adopted from its images)
+                               58.6 / 72.1 HOTA / IDF1 with False, 54.7 / 64.4 with True; no other
+                               tune recording changed (bench/RESULTS_cmc.md)
     """
 
     max_rms_px: float = 2.5
@@ -266,7 +269,7 @@ class FusionConfig:
     support_ratio: float = 2.0
     overrule_min_ratio: float = 0.25
     guide_unknown_latency: bool = True
-    telemetry_before_latency: bool = True
+    telemetry_before_latency: bool = False
 
     def __post_init__(self) -> None:
         for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px", "support_ratio"):
@@ -292,6 +295,7 @@ class AutoMotionSource(CameraMotionSource):
     matches ``H_t`` explains and inlier ratio ≥
     overrule_min_ratio (FusionConfig)
     ``H_t``, ``g``, latency known, both fits poor    ``H_t``                                    'telemetry'
+    ``H_t``, ``g``, latency unknown, both fits poor  None (telemetry_before_latency: ``H_t``)    'none'
     ``H_t``, ``g``, latency not yet known            as known, ``H_t`` timed with the latency   as above
                                                      in use (guide_unknown_latency; False: the
                                                      unguided fit if good, else ``H_t``)
