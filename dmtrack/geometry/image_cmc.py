@@ -190,7 +190,8 @@ class ImageMotionEstimator:
     Attributes
     ----------
     last : ImageMotionResult   quality of the last update
-    counts : dict              'ok', 'rejected', 'bad_frame', 'first' counts
+    counts : dict              'ok', 'rejected', 'bad_frame', 'first' counts, per fit (a frame
+                               fitted again by refit_unguided counts twice)
     """
 
     def __init__(self, config: ImageMotionConfig = ImageMotionConfig(), camera=None) -> None:
