@@ -344,8 +344,8 @@ class AutoMotionSource(CameraMotionSource):
             log.info("camera motion: using %s from frame %d", to, frame_index)
         elif to in ("telemetry", "fused") and self._using in ("image", "none") and why != "image fit poor":
             log.info("camera motion: telemetry back at frame %d (%s)", frame_index, to)
-        elif why == "telemetry overruled by the image":
-            log.info("camera motion: image from frame %d (%s)", frame_index, why)
+        elif why in ("telemetry overruled by the image", "image fit poor, latency not yet known"):
+            log.info("camera motion: %s from frame %d (%s)", to, frame_index, why)
         elif to in ("image", "none") and why:
             log.warning("camera motion: telemetry unavailable at frame %d (%s); falling back to %s", frame_index, why, to)
         else:
@@ -424,11 +424,11 @@ class AutoMotionSource(CameraMotionSource):
                     self.overruled[kind] += 1
                     self._switch("image", frame_index, "telemetry overruled by the image")
                     return H_u, "image"
-            self.fallbacks[kind] += 1
             if not self.latency_known and not self.fusion.telemetry_before_latency:
                 self.reasons[f"latency not yet known; image: {image.estimator.last.reason}"] += 1
                 self._switch("none", frame_index, "image fit poor, latency not yet known")
                 return None, "none"
+            self.fallbacks[kind] += 1
             self._switch("telemetry", frame_index, "image fit poor")
             return H_t, "telemetry"
         if image is not None:
