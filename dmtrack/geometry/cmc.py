@@ -227,16 +227,56 @@ class FusionConfig:
                                pair, latency known); with a good image fit the two are blended point by
                                point with weights 1/σ² (σ_image² = rms² · 8 / inliers, the fit's
                                prediction variance for 8 dof); inf: the image fit alone
+    support_ratio       float  when the guided fit is poor, the same frame pair is fitted again without
+                               the prior (ImageMotionEstimator.refit_unguided); that fit is used
+                               (source 'image') when it is good (accepted, RMS ≤ max_rms_px) and its
+                               RANSAC inliers are ≥ support_ratio × the matches the telemetry homography
+                               explains to within ransac_px (prior_support) — the images then show a
+                               camera motion telemetry does not (a soft mount's wobble, a latency error
+                               during a fast rotation). Lower: trusts the image against telemetry sooner,
+                               and a mover covering more than 1/(1 + support_ratio) of the tracked
+                               corners can be taken for the ground; higher: keeps a wrong telemetry
+                               homography longer. inf: never overrule telemetry (the older rule)
+    overrule_min_ratio  float  and that refit's inliers must be at least this share of the tracked
+                               corners (0.25 = ImageMotionConfig.min_inlier_ratio: no extra condition).
+                               Higher asks the images to be nearly unanimous before they overrule
+                               telemetry: the refits of a wobbling mount have ratios ≥ 0.95 in 90 % of
+                               frames, those on moving-only textureless ground (RANSAC picks a group of
+                               movers) 0.59 median; but 0.9 lost 4.9 HOTA on the tune hard suite
+                               (53.2 → 48.3, bench/RESULTS_cmc.md): the frames it refuses go to a
+                               telemetry homography timed with a latency not yet known, and one such
+                               frame in a fast rotation costs more than a mover-biased fit
+    guide_unknown_latency bool True: the telemetry prior steers and gates the image fit even while the
+                               capture latency is not yet known (the app's first seconds; offline, a
+                               whole textureless video the image latency estimate never settles on),
+                               timed with the latency in use (0 s until adopted); where that timing
+                               error exceeds the gate, the unguided refit (support_ratio) takes over.
+                               False: unguided image fit until the latency is known (the older rule;
+                               on moving-only, textureless ground it locks on movers)
+    telemetry_before_latency bool False: while the latency is not yet known, a frame whose image fits
+                               are all poor gets no compensation ('none'); True: the telemetry homography
+                               timed with the latency in use (0 s until adopted; the older rule). A
+                               homography late by the capture delay is wrong by about as much as no
+                               compensation (bench_cmc_truth.py --latency 0), and mixing it in is worse:
+                               tune jerky_sea (too few corners, latency never adopted from its images)
+                               58.6 / 72.1 HOTA / IDF1 with False, 54.7 / 64.4 with True; no other
+                               tune recording changed (bench/RESULTS_cmc.md)
     """
 
     max_rms_px: float = 2.5
     max_disagreement_px: float = 30.0
     telemetry_sigma_px: float = float("inf")
+    support_ratio: float = 2.0
+    overrule_min_ratio: float = 0.25
+    guide_unknown_latency: bool = True
+    telemetry_before_latency: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px"):
+        for name in ("max_rms_px", "max_disagreement_px", "telemetry_sigma_px", "support_ratio"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FusionConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.overrule_min_ratio <= 1:
+            raise ValueError(f"FusionConfig.overrule_min_ratio must be in (0, 1], got {self.overrule_min_ratio!r}")
 
 
 @register_cmc_source("auto")
@@ -250,8 +290,15 @@ class AutoMotionSource(CameraMotionSource):
     case                                             H                                          source
     ===============================================  =========================================  ===========
     ``H_t``, ``g``, latency known, image fit good    image fit steered and gated by ``H_t``     'fused'
-    ``H_t``, ``g``, latency known, image fit poor    ``H_t``                                    'telemetry'
-    ``H_t``, ``g``, latency not yet known            unguided image fit if good, else ``H_t``   'image' | 'telemetry'
+    ``H_t``, ``g``, latency known, image fit poor,   the unguided refit of the same pair        'image'
+    unguided refit good, ≥ support_ratio × the
+    matches ``H_t`` explains and inlier ratio ≥
+    overrule_min_ratio (FusionConfig)
+    ``H_t``, ``g``, latency known, both fits poor    ``H_t``                                    'telemetry'
+    ``H_t``, ``g``, latency unknown, both fits poor  None (telemetry_before_latency: ``H_t``)    'none'
+    ``H_t``, ``g``, latency not yet known            as known, ``H_t`` timed with the latency   as above
+                                                     in use (guide_unknown_latency; False: the
+                                                     unguided fit if good, else ``H_t``)
     ``H_t``, no ``g``                                ``H_t``                                    'telemetry'
     no ``H_t`` (telemetry stale), ``g``              unguided image fit if it is accepted       'image' | 'none'
     neither                                          None                                       'none'
@@ -264,8 +311,10 @@ class AutoMotionSource(CameraMotionSource):
     telemetry homography carries the attitude's slow bias and the capture-delay error; telemetry
     wins when the image has too little texture, blur or a mover filling the view. *Latency not yet
     known* (``latency_known`` False, set by the app while its online estimate settles): a prior
-    timed with a wrong capture delay would steer and gate the fit wrongly, so the image runs
-    unguided and telemetry only fills in where it fails.
+    timed with a wrong capture delay steers and gates the fit wrongly where that error exceeds the
+    gate; the unguided refit then takes over, so the prior is used from the first frame
+    (``guide_unknown_latency``). Without it an unguided fit on ground with no texture of its own
+    follows the movers (measured: bench/RESULTS_cmc.md, jerky_featureless).
 
     Every frame's source and quality (inliers, RMS, agreement with the prior) is logged at DEBUG
     and summarised in :meth:`summary`.
@@ -281,6 +330,7 @@ class AutoMotionSource(CameraMotionSource):
         self._using: str | None = None
         self.quality: dict[str, dict[str, list]] = {}     # source -> {'inliers'|'rms_px'|'agreement_px': [...]}
         self.fallbacks: Counter = Counter()                # why a frame with both fell back to telemetry
+        self.overruled: Counter = Counter()                # guided fit poor (why), unguided refit used
 
     def reset(self) -> None:
         for s in (self.telemetry, self.image):
@@ -294,6 +344,8 @@ class AutoMotionSource(CameraMotionSource):
             log.info("camera motion: using %s from frame %d", to, frame_index)
         elif to in ("telemetry", "fused") and self._using in ("image", "none") and why != "image fit poor":
             log.info("camera motion: telemetry back at frame %d (%s)", frame_index, to)
+        elif why in ("telemetry overruled by the image", "image fit poor, latency not yet known"):
+            log.info("camera motion: %s from frame %d (%s)", to, frame_index, why)
         elif to in ("image", "none") and why:
             log.warning("camera motion: telemetry unavailable at frame %d (%s); falling back to %s", frame_index, why, to)
         else:
@@ -354,7 +406,7 @@ class AutoMotionSource(CameraMotionSource):
             if image is None:
                 self._switch("telemetry", frame_index, "no video")
                 return H_t, "telemetry"
-            prior = H_t if self.latency_known else None
+            prior = H_t if (self.latency_known or self.fusion.guide_unknown_latency) else None
             H = image.estimator.update(gray_frame, prior=prior)
             kind, poor = self._poor(H, prior)
             if not kind:
@@ -363,6 +415,19 @@ class AutoMotionSource(CameraMotionSource):
                 if prior is not None and np.isfinite(self.fusion.telemetry_sigma_px):
                     H = self._blend(H, H_t, gray_frame.shape)
                 return H, src
+            if prior is not None and np.isfinite(self.fusion.support_ratio):
+                H_u = image.estimator.refit_unguided()
+                last = image.estimator.last
+                if (H_u is not None and last.rms_px <= self.fusion.max_rms_px
+                        and last.inlier_ratio >= self.fusion.overrule_min_ratio
+                        and last.inliers >= self.fusion.support_ratio * max(last.prior_support, 0)):
+                    self.overruled[kind] += 1
+                    self._switch("image", frame_index, "telemetry overruled by the image")
+                    return H_u, "image"
+            if not self.latency_known and not self.fusion.telemetry_before_latency:
+                self.reasons[f"latency not yet known; image: {image.estimator.last.reason}"] += 1
+                self._switch("none", frame_index, "image fit poor, latency not yet known")
+                return None, "none"
             self.fallbacks[kind] += 1
             self._switch("telemetry", frame_index, "image fit poor")
             return H_t, "telemetry"
@@ -383,6 +448,7 @@ class AutoMotionSource(CameraMotionSource):
         out = super().summary()
         out["latency_known"] = self.latency_known
         out["fallbacks_to_telemetry"] = dict(self.fallbacks)
+        out["telemetry_overruled"] = dict(self.overruled)
         qual = {}
         for src, q in self.quality.items():
             if not q["inliers"]:
