@@ -17,7 +17,14 @@ w_trend: 0.2
 w_penalty: 0.1
 uam_sigma: prediction  # prediction (paper) | innovation (σ_pred² + σ_R² + (κ v)²)
 uam_speed_gain: 0.5    # κ of uam_sigma: innovation
-track_buffer: 30       # frames a lost track is kept at 30 fps (scaled by frame_rate)
+track_buffer: 60       # frames a lost track is kept at 30 fps (scaled by frame_rate): 2 s, with the recovery stage
+lost_recovery: sigma   # lost tracks take the detections left over within their prediction's σ | none
+recovery_chi2: 9.21    # d² bound of that gate (99 % of a 2-D Gaussian)
+recovery_size_ratio: 1.5  # largest height ratio of a recovered detection
+recovery_tracks: confirmed  # also tracked tracks that missed this frame's IoU gate | lost
+recovery_newborn: true # a lost identity may take a one-frame-old newborn's detection
+recovery_low: false    # low-score detections too (tune: -0.3 HOTA)
+recovery_unique: false # skip detections inside two candidates' gates (tune: -2.4 points re-acquired)
 frame_rate: 30.0
 class_aware: true      # match only detections of the track's class
 duplicate_iou: 1.0     # off (Roboflow trackers); ByteTrack removes the younger of a tracked/lost pair above 0.85

@@ -113,7 +113,8 @@ class TrackerConfig:
                         likely stopped or turned (a camera that yawed, an occluded car braking), at
                         the price of trailing a target that truly keeps its speed through a miss
     Lifecycle:
-      track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30
+      track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30 (60 = 2 s,
+                        with the recovery stage; ByteTrack's 30 in the paper / bytetrack profiles)
       frame_rate        video frame rate (frames per second)
       class_aware       match detections only to tracks of the same class
       duplicate_iou     a tracked and a lost track overlapping more than this are duplicates;
@@ -151,20 +152,23 @@ class TrackerConfig:
                         centre is within recovery_chi2 of the predicted centre in σ units (the
                         model's σ, or the Kalman σ² + R) and its height within recovery_size_ratio;
                         nearest in σ units first. Unlike lost_gate it never competes with a
-                        tracked track's IoU match; it takes detections that would start new tracks
+                        tracked track's IoU match; it takes detections that would start new tracks.
+                        "sigma" with recovery_tracks "confirmed", recovery_newborn and track_buffer 60
+                        is the default (tune, on the size-aware gates: +0.2 HOTA, +0.6 IDF1, +5.8
+                        points of vanished objects re-acquired under their id: bench/RESULTS_coast.md)
       recovery_chi2     d² bound of the recovery gate: wider recovers more lost tracks and
                         absorbs more newcomers into old identities (tune: 16 equal to 9.21 in HOTA,
                         +0.2 points re-acquired, more identity switches; 9.21 kept)
       recovery_size_ratio  largest height ratio (either way) a recovered detection may have
                         (tune: 2 with chi2 16 lost 0.3 HOTA against 1.5)
       recovery_tracks   "lost": only tracks already lost; "confirmed": also tracked tracks that
-                        missed this frame's IoU gate (fast or turning objects); "confirmed" in
-                        configs/profiles/coast.yaml (tune: IDSW -9 %, HOTA +0.1)
+                        missed this frame's IoU gate (fast or turning objects); "confirmed" by
+                        default (tune: IDSW -9 %, HOTA +0.1)
       recovery_newborn  the recovery may take a newborn's (unconfirmed, one frame old) detection:
                         an object that reappears away from its prediction is born as a new track
                         on its first frame and takes the detection by IoU from then on, so a lost
                         identity must win it then; the cost is a newcomer near a lost track
-                        inheriting its identity (tune: IDSW -7 %, HOTA +0.1; on in coast.yaml)
+                        inheriting its identity (tune: IDSW -7 %, HOTA +0.1; on by default)
       recovery_low      the recovery may also take low-score detections no track took (a
                         reappearing object is often half-occluded and scored low; tune: -0.3 HOTA,
                         +21 % identity switches, so off)
@@ -194,7 +198,7 @@ class TrackerConfig:
     w_penalty: float = 0.1
     uam_sigma: str = "prediction"
     uam_speed_gain: float = 0.5
-    track_buffer: int = 30
+    track_buffer: int = 60
     frame_rate: float = 30.0
     class_aware: bool = True
     duplicate_iou: float = 1.0
@@ -207,11 +211,11 @@ class TrackerConfig:
     lost_gate: str = "iou"
     lost_gate_chi2: float = 4.0
     lost_gate_weight: float = 0.0
-    lost_recovery: str = "none"
+    lost_recovery: str = "sigma"
     recovery_chi2: float = 9.21
     recovery_size_ratio: float = 1.5
-    recovery_tracks: str = "lost"
-    recovery_newborn: bool = False
+    recovery_tracks: str = "confirmed"
+    recovery_newborn: bool = True
     recovery_low: bool = False
     recovery_unique: bool = False
     std_weight_position: float = 1.0 / 20

@@ -15,7 +15,7 @@ def test_overrides_win_and_none_is_ignored(tmp_path):
     p = tmp_path / "t.yaml"
     p.write_text("tracker:\n  frame_rate: 25\n  assoc: iou\n")
     cfg = load_tracker_config(p, assoc="sigma", track_buffer=None)
-    assert cfg.frame_rate == 25.0 and cfg.assoc == "sigma" and cfg.track_buffer == 30
+    assert cfg.frame_rate == 25.0 and cfg.assoc == "sigma" and cfg.track_buffer == TrackerConfig().track_buffer
 
 
 @pytest.mark.parametrize(

@@ -24,7 +24,9 @@ def crowd(f: int, n: int = 20, life: int = 20) -> np.ndarray:
 
 
 def test_thousands_of_tracks_ids_never_reused_and_state_bounded():
-    tr = Tracker(TrackerConfig(frame_rate=30))
+    # no recovery stage: newcomers appear at random places, and a lost prediction's σ gate would give
+    # many of them an old identity; this test needs thousands of births to count ids and state
+    tr = Tracker(TrackerConfig(frame_rate=30, lost_recovery="none"))
     seen_last: dict[int, int] = {}
     sizes = []
     tracemalloc.start()

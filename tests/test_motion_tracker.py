@@ -80,7 +80,7 @@ def test_model_box_reacquires_where_the_kalman_box_drifted_away():
 def test_sigma_gate_uses_the_predicted_sigma():
     """Kalman-drifted box (IoU 0), σ from the model: 100 px lets the detection in (d² = 0.36 + ...),
     10 px does not (d² > 9.21), and lost_gate="iou" never does."""
-    cfg = TrackerConfig(model_max_since=30, frame_rate=30, lost_gate="sigma")
+    cfg = TrackerConfig(model_max_since=30, frame_rate=30, lost_gate="sigma", lost_recovery="none")
     before, after = _run(Probe(sigma=100.0), cfg, 200.0)
     assert after == before
     before, after = _run(Probe(sigma=10.0), cfg, 200.0)
@@ -90,7 +90,8 @@ def test_sigma_gate_uses_the_predicted_sigma():
 
 
 # --- the recovery stage (lost_recovery="sigma", dmtrack.tracker._recover) -------------------------
-_REC = TrackerConfig(model_max_since=30, frame_rate=30, lost_recovery="sigma")
+_REC = TrackerConfig(model_max_since=30, frame_rate=30, lost_recovery="sigma", recovery_tracks="lost",
+                     recovery_newborn=False, track_buffer=30)   # the stage alone; each test adds its option
 
 
 def _run_dets(model, cfg, after):

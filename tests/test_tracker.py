@@ -78,7 +78,7 @@ def test_pairs_below_the_iou_gate_are_never_matched():
     20×40 still box, 0.3 lowered by gate_pixel_error 6 px: f = sqrt(0.6/1.3) = 0.679,
     (0.679 − 6/20)(0.679 − 6/40) = 0.201, 0.201 / (2 − 0.201) = 0.112 (the same id continues)."""
     tr = Tracker(TrackerConfig(match_iou=0.3, match_iou_low=0.3, match_iou_new=0.3, gate_pixel_error=0.0,
-                               gate_speed_gain=0.0))
+                               gate_speed_gain=0.0, lost_recovery="none"))   # the gate alone, no σ recovery
     tr.update(np.array([box(100, 100)]))
     out = tr.update(np.array([box(115, 100)]))
     assert out == [] and len(tr.lost_tracks()) == 1

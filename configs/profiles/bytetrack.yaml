@@ -13,6 +13,7 @@ match_iou_low: 0.5
 match_iou_new: 0.3
 assoc: iou
 track_buffer: 30
+lost_recovery: none   # no recovery stage (as published)
 class_aware: false
 duplicate_iou: 0.85
 motion: kalman

@@ -13,6 +13,7 @@ w_trend: 0.2
 w_penalty: 0.1
 uam_sigma: prediction
 track_buffer: 30
+lost_recovery: none   # no recovery stage (as published)
 class_aware: true
 duplicate_iou: 0.85
 motion: deform
