@@ -17,7 +17,7 @@ w_trend: 0.2
 w_penalty: 0.1
 uam_sigma: prediction  # prediction (paper) | innovation (σ_pred² + σ_R² + (κ v)²)
 uam_speed_gain: 0.5    # κ of uam_sigma: innovation
-track_buffer: 60       # frames a lost track is kept at 30 fps (scaled by frame_rate): 2 s, with the recovery stage
+track_buffer: 30       # frames a lost track is kept at 30 fps (scaled by frame_rate)
 lost_recovery: sigma   # lost tracks take the detections left over within their prediction's σ | none
 recovery_chi2: 9.21    # d² bound of that gate (99 % of a 2-D Gaussian)
 recovery_size_ratio: 1.5  # largest height ratio of a recovered detection

@@ -113,8 +113,10 @@ class TrackerConfig:
                         likely stopped or turned (a camera that yawed, an occluded car braking), at
                         the price of trailing a target that truly keeps its speed through a miss
     Lifecycle:
-      track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30 (60 = 2 s,
-                        with the recovery stage; ByteTrack's 30 in the paper / bytetrack profiles)
+      track_buffer      frames a lost track is kept at 30 fps; scaled by frame_rate / 30 (ByteTrack's 30;
+                        with the recovery stage, tune: 60 -0.1 HOTA, +1.4 points re-acquired, +7 %
+                        IDSW; and a selected target is re-acquired by companion.target only once the
+                        tracker dropped its id, so a longer buffer delays that)
       frame_rate        video frame rate (frames per second)
       class_aware       match detections only to tracks of the same class
       duplicate_iou     a tracked and a lost track overlapping more than this are duplicates;
@@ -153,8 +155,8 @@ class TrackerConfig:
                         model's σ, or the Kalman σ² + R) and its height within recovery_size_ratio;
                         nearest in σ units first. Unlike lost_gate it never competes with a
                         tracked track's IoU match; it takes detections that would start new tracks.
-                        "sigma" with recovery_tracks "confirmed", recovery_newborn and track_buffer 60
-                        is the default (tune, on the size-aware gates: +0.2 HOTA, +0.6 IDF1, +5.8
+                        "sigma" with recovery_tracks "confirmed" and recovery_newborn is the default
+                        (tune, on the size-aware gates, track_buffer 30: +0.3 HOTA, +0.6 IDF1, +4.4
                         points of vanished objects re-acquired under their id: bench/RESULTS_coast.md)
       recovery_chi2     d² bound of the recovery gate: wider recovers more lost tracks and
                         absorbs more newcomers into old identities (tune: 16 equal to 9.21 in HOTA,
@@ -198,7 +200,7 @@ class TrackerConfig:
     w_penalty: float = 0.1
     uam_sigma: str = "prediction"
     uam_speed_gain: float = 0.5
-    track_buffer: int = 60
+    track_buffer: int = 30
     frame_rate: float = 30.0
     class_aware: bool = True
     duplicate_iou: float = 1.0
