@@ -127,9 +127,10 @@ class _RecordingTarget:
                 super().__init__(config, fps=fps)
                 self.calls, self._inside = [], False
 
-            def select(self, event, tracks, display, image_size, now=None):
-                self.calls.append(("select", (event, list(tracks), [np.asarray(b) for b in display], image_size, now)))
-                return super().select(event, tracks, display, image_size, now)
+            def select(self, event, tracks, display, image_size, now=None, recent=()):
+                self.calls.append(("select", (event, list(tracks), [np.asarray(b) for b in display], image_size, now,
+                                              list(recent))))
+                return super().select(event, tracks, display, image_size, now, recent)
 
             def release(self, reason="stopped by the operator"):
                 if not self._inside:
@@ -187,7 +188,8 @@ def replay_target(src: Path, out: Path, target: dict | None = None) -> dict:
     frames, events = {}, []
     for kind, args in data["calls"]:
         if kind == "select":
-            events.append({"event": args[0].kind, "selected": tgt.select(*args[:4], now=args[4])})
+            recent = args[5] if len(args) > 5 else ()     # inputs saved before click_history_s: none
+            events.append({"event": args[0].kind, "selected": tgt.select(*args[:4], now=args[4], recent=recent)})
         elif kind == "release":
             tgt.release(*args)
         else:

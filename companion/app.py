@@ -94,6 +94,8 @@ class AppConfig:
     follow_settings  companion.follow.FollowSettings (--config's follow: section); None: defaults
     safety         mav.follow.SafetyConfig (--config's safety: section); None: defaults, with any
                    mode allowed for gimbal following and the profile's modes for vehicle following
+    click_history_s  a click inside no box of this frame is matched against the last this-many seconds
+                   of boxes (companion.target.TargetConfig; 0 = off, the default)
     link           mav.connection.LinkConfig (--config's link: section: reconnect, link timeout); None: defaults
     """
 
@@ -124,6 +126,7 @@ class AppConfig:
     coast_timeout_s: float = 2.0
     lost_timeout_s: float = 10.0
     max_target_speed_m_s: float = 50.0
+    click_history_s: float = 0.0
     status_hz: float = 10.0
     loop: bool = False
     hfov_deg: float = 60.0
@@ -152,7 +155,8 @@ class AppConfig:
 
     def target_config(self) -> TargetConfig:
         return TargetConfig(coast_timeout_s=min(self.coast_timeout_s, self.lost_timeout_s),
-                            lost_timeout_s=self.lost_timeout_s, max_target_speed_m_s=self.max_target_speed_m_s)
+                            lost_timeout_s=self.lost_timeout_s, max_target_speed_m_s=self.max_target_speed_m_s,
+                            click_history_s=self.click_history_s)
 
     @property
     def replay(self) -> bool:
@@ -273,6 +277,7 @@ class Companion:
         self.notices = OperatorNotices(self._statustext)
         self.stats = RunStats()
         self._result = FrameResult(0, None, [], [])
+        self._recent_display: deque = deque(maxlen=256)   # (time, {track_id: displayed box}), the last click_history_s
         self._image_size = (camera.width, camera.height)
         self._vehicle_hb = None
         self._last_heard = None          # record stamp of the newest message handled (replay link state)
@@ -492,6 +497,9 @@ class Companion:
             self._wrong_size(frame)
         result = self.pipeline.step(frame.index, frame.time, frame=frame, measurable=measurable)   # 2-4
         self._result = result
+        self._recent_display.append((now, result.display))    # a late click is matched against these
+        while now - self._recent_display[0][0] > self.target.config.click_history_s:
+            self._recent_display.popleft()
         self.stats.cmc_sources[result.cmc_source] += 1
         self.stats.detections += result.detections
         locate = self.pipeline.locate(result) if self.geometry else None
@@ -577,7 +585,7 @@ class Companion:
         tracks = r.tracks + r.lost
         previous = self.target.selected_id
         chosen = self.target.select(select, tracks, [r.display[t.track_id] for t in tracks], self._image_size,
-                                    now=self._now)
+                                    now=self._now, recent=self._recent_display)
         self.stats.selection_events.append({"frame": self._frame_index, "event": select.kind,
                                             "selected": chosen})
         if chosen is None:

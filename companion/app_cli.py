@@ -134,6 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="report the target ACTIVE|COASTING this long after its last match, then ERROR, s (default 2)")
     p.add_argument("--lost-timeout", dest="lost_timeout_s", type=_positive,
                    help="release the selection after its target has been lost this long, s (default 10)")
+    p.add_argument("--click-history", dest="click_history_s", type=float,
+                   help="match a click inside no box against the boxes of the last this-many seconds: the ground "
+                        "station's video and link delay (default 0 = this frame only)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 

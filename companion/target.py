@@ -9,7 +9,12 @@ camera protocol: 0..1 of width/height, a point's radius in image widths); they a
 the tracks' boxes in that same space (the pipeline's distorted "display" boxes), never with
 undistorted ones. A point inside several boxes takes the smallest, among the tracks matched in
 this frame when it is inside one (a coasting track's box is a prediction that may lie over the
-object the operator sees: tune, oblique_1019 / 39). A rectangle takes the track of highest IoU with it when that IoU is at least
+object the operator sees: tune, oblique_1019 / 39). A point inside no box of this frame (nor
+within its radius of one) is matched against the boxes of the frames of the last
+``click_history_s`` (off by default), the most recent first, among the tracks that still exist: the ground
+station's video and the command's link are both late, so the operator clicked on what was there a
+moment ago (bench_selection --live: a click on a moving car reached the companion 15 frames after
+the frame it was aimed at, and was refused). A rectangle takes the track of highest IoU with it when that IoU is at least
 ``rect_min_iou``; below it the selection is refused (NOTHING_THERE: the ground station is told, the
 previous selection is kept) — a rectangle drawn on an object the tracker does not hold must not
 hand the selection to whichever neighbour it grazes (tune seeds 1000-1040, 40 rectangles: the best
@@ -118,6 +123,12 @@ class TargetConfig:
 
     rect_min_iou            -     a rectangle selects a track only at this IoU with its box or more (higher:
                                   refuses loose rectangles; lower: takes a neighbour the rectangle grazes)
+    click_history_s         s     a point inside no box of this frame is matched against the boxes of the frames
+                                  of this last span (the video and link delay of the click; longer: late clicks
+                                  still land, and a click on empty ground may take a track that passed there; 0:
+                                  this frame only, the default: on tune, 0.5 s turned 2 of 12 live refusals into
+                                  selections without adding a window >= 80 % (7 / 12 either way) and one replayed
+                                  click on an undetected car into a wrong selection, bench/RESULTS_selection.md)
     coast_timeout_s         s     COASTING at most this long after the last match, then ERROR
     lost_timeout_s          s     released (IDLE) after this long without a match (≥ coast_timeout_s)
     image_gate              boxes image re-acquisition radius, in predicted box diagonals (× (1 + Δt))
@@ -143,6 +154,7 @@ class TargetConfig:
     """
 
     rect_min_iou: float = 0.3
+    click_history_s: float = 0.0
     coast_timeout_s: float = 2.0
     lost_timeout_s: float = 10.0
     image_gate: float = 1.0
@@ -171,7 +183,7 @@ class TargetConfig:
         if not (isinstance(self.rect_min_iou, (int, float)) and 0 < self.rect_min_iou <= 1):
             raise ValueError(f"TargetConfig.rect_min_iou must be in (0, 1], got {self.rect_min_iou!r}")
         for name in ("ground_gate_growth_m_s", "motion_tol_px", "velocity_min_span_s", "switch_gate",
-                     "switch_after_gap_s"):
+                     "switch_after_gap_s", "click_history_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"TargetConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -225,17 +237,20 @@ class Target:
 
     # -- selection ------------------------------------------------------------------------------
     def select(self, event, tracks: Sequence[Track], display: Sequence[np.ndarray], image_size: tuple[int, int],
-               now: float | None = None) -> int | None:
+               now: float | None = None, recent: Sequence[tuple[float, dict]] = ()) -> int | None:
         """Resolve a :class:`mav.commands.Select` against ``tracks`` (tracked and lost), whose
-        boxes in the displayed image are ``display`` (same order). Returns the chosen id, or None
-        (the previous selection is then kept)."""
+        boxes in the displayed image are ``display`` (same order). ``recent``: earlier frames'
+        (time, {track_id: displayed box}), oldest first, for a point inside no box of this frame
+        (module docstring). Returns the chosen id, or None (the previous selection is then kept)."""
         if not tracks:
             return None
         w, h = image_size
         boxes = np.array([np.asarray(b, float) for b in display]).reshape(-1, 4)
         if event.kind == "point":
-            k = _point_choice(boxes, event.x * w, event.y * h, event.radius * w,
-                              np.array([t.state == TrackState.TRACKED for t in tracks]))
+            px, py, r = event.x * w, event.y * h, event.radius * w
+            k = _point_choice(boxes, px, py, r, np.array([t.state == TrackState.TRACKED for t in tracks]))
+            if k is None and now is not None:
+                k = self._late_click(tracks, recent, px, py, r, now)
         elif event.kind == "rect":
             rect = np.array([[event.x1 * w, event.y1 * h, event.x2 * w, event.y2 * h]])
             iou = iou_matrix(rect, boxes)[0]
@@ -257,6 +272,21 @@ class Target:
         # id-switch tests have nothing to compare the tracker's next match with
         self._measured = chosen.state == TrackState.TRACKED
         return self.selected_id
+
+    def _late_click(self, tracks: Sequence[Track], recent, px: float, py: float, radius_px: float,
+                    now: float) -> int | None:
+        """Index into ``tracks`` of the track under the point in the most recent of the ``recent``
+        frames within ``click_history_s`` of ``now`` that has one, or None."""
+        index = {t.track_id: k for k, t in enumerate(tracks)}
+        for t_frame, disp in reversed(recent):
+            if now - t_frame > self.config.click_history_s:
+                break
+            ids = [i for i in disp if i in index]
+            if ids:
+                j = _point_choice(np.array([np.asarray(disp[i], float) for i in ids]).reshape(-1, 4), px, py, radius_px)
+                if j is not None:
+                    return index[ids[j]]
+        return None
 
     def release(self, reason: str = "stopped by the operator") -> None:
         self.selected_id = None

@@ -46,6 +46,31 @@ def test_point_outside_takes_nearest_centre_within_radius_and_keeps_the_old_one_
     assert tg.selected_id == 3                                              # nothing there: kept
 
 
+def test_a_late_click_takes_the_track_that_was_under_it_within_click_history_s():
+    """Car 7 drove from (100..140) to (160..200) px in x. A click at x = 120 reaches us after the box
+    left it: nothing in this frame contains it; the frame of 0.2 s ago did (and track 7 still exists),
+    so 7 is chosen with click_history_s 0.5. The same click with the history older than that, or
+    with click_history_s 0 (the default), is refused; a box of a track that no longer exists is never taken."""
+    now_box = trk(7, 160, 100, 200, 140)
+    tracks, boxes = [now_box, trk(8, 400, 400, 440, 440)], [now_box.xyxy, np.array([400, 400, 440, 440.0])]
+    recent = [(9.7, {7: np.array([100, 100, 140, 140.0])}), (9.8, {7: np.array([130, 100, 170, 140.0])}),
+              (10.0, {7: now_box.xyxy})]
+    click = point(120, 120)
+    late = TargetConfig(click_history_s=0.5)
+    assert Target(late).select(click, tracks, boxes, (W, H), now=10.0) is None      # this frame only
+    assert Target(late).select(click, tracks, boxes, (W, H), now=10.0, recent=recent) == 7
+    assert Target(late).select(click, tracks, boxes, (W, H), now=10.6, recent=recent) is None   # 0.9 s ago: too old
+    assert Target().select(click, tracks, boxes, (W, H), now=10.0, recent=recent) is None       # the default: off
+    gone = [(9.8, {5: np.array([100, 100, 140, 140.0])})]                           # track 5 was dropped since
+    assert Target(late).select(click, tracks, boxes, (W, H), now=10.0, recent=gone) is None
+    # the most recent frame under the point wins: 9 was there 0.1 s ago, 7 0.3 s ago
+    both = [(9.7, {7: np.array([110, 110, 130, 130.0])}), (9.9, {9: np.array([100, 100, 150, 150.0])})]
+    t9 = trk(9, 300, 100, 350, 150)
+    assert Target(late).select(click, tracks + [t9], boxes + [t9.xyxy], (W, H), now=10.0, recent=both) == 9
+    with pytest.raises(ValueError, match="click_history_s"):
+        TargetConfig(click_history_s=-1)
+
+
 def test_rectangle_and_id():
     tg = Target()
     assert tg.select(Select("rect", x1=140 / W, y1=140 / H, x2=410 / W, y2=410 / H), TRACKS, BOXES, (W, H)) == 2
