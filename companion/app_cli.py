@@ -162,20 +162,15 @@ def _follow_section(data, file: str, prefix: str):
     return section_from_dict(FollowSettings, data, "follow", file)
 
 
-def _safety_section(data, file: str, prefix: str):
-    from dmtrack.config import section_from_dict
+def _dataclass_section(module: str, cls: str, key: str):
+    """A section parser for a frozen dataclass taken as it is (imported when the section is used)."""
+    def parse(data, file: str, prefix: str):
+        from importlib import import_module
 
-    from mav.follow import SafetyConfig
+        from dmtrack.config import section_from_dict
 
-    return section_from_dict(SafetyConfig, data, "safety", file)
-
-
-def _link_section(data, file: str, prefix: str):
-    from dmtrack.config import section_from_dict
-
-    from mav.connection import LinkConfig
-
-    return section_from_dict(LinkConfig, data, "link", file)
+        return section_from_dict(getattr(import_module(module), cls), data, key, file)
+    return parse
 
 
 #: --config sections holding nested settings: key -> (AppConfig field it fills, parser(data, file,
@@ -185,8 +180,8 @@ CONFIG_SECTIONS = {
     "telemetry": ("telemetry", _telemetry_section),
     "detector": ("detector_config", _detector_section),
     "follow": ("follow_settings", _follow_section),
-    "safety": ("safety", _safety_section),
-    "link": ("link", _link_section),
+    "safety": ("safety", _dataclass_section("mav.follow", "SafetyConfig", "safety")),
+    "link": ("link", _dataclass_section("mav.connection", "LinkConfig", "link")),
 }
 
 

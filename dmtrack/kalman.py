@@ -119,17 +119,13 @@ class KalmanFilter:
         R = self.measurement_noise(mean)
         return mean[:, :DIM_Z], cov[:, :DIM_Z, :DIM_Z] + R
 
-    def innovation_distance(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Squared Mahalanobis distance d² = yᵀ S⁻¹ y of measurements z (N, 4) from the priors, y = z − H x⁻:
-        chi-square with 4 degrees of freedom when the filter's model holds (N,)."""
-        return self._update(mean, cov, z)[2]
-
     def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior given measurements z (N, 4), one per track (row i updates track i)."""
         return self._update(mean, cov, z)[:2]
 
     def update_with_distance(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray):
-        """update() and innovation_distance() of the same priors in one solve: (mean, cov, d² (N,))."""
+        """update() and the innovation's squared Mahalanobis distance d² = yᵀ S⁻¹ y, y = z − H x⁻ (N,),
+        from the same solve: (mean, cov, d²); chi-square with 4 degrees of freedom when the model holds."""
         return self._update(mean, cov, z)
 
     def _update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray):
